@@ -1,0 +1,31 @@
+"""Errors that mean "your input is wrong": they name the file, the field and what was expected.
+
+The CLI turns every `InputError` into one line on stderr and exit status 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+class InputError(Exception):
+    """A user-facing error about an input file, a field in it, or a command-line value."""
+
+    def __init__(self, source: str | Path | None, key: str | None, message: str) -> None:
+        self.source = str(source) if source is not None else None
+        self.key = key
+        self.message = message
+        super().__init__(self.__str__())
+
+    def __str__(self) -> str:
+        parts = [p for p in (self.source, self.key) if p]
+        prefix = ": ".join(parts)
+        return f"{prefix}: {self.message}" if prefix else self.message
+
+
+class ScenarioError(InputError):
+    """A scenario TOML file is unreadable, incomplete, misspelt or inconsistent."""
+
+
+class PlanError(InputError):
+    """A plan.json is of another format, not converged, or inconsistent."""
