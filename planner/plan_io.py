@@ -128,7 +128,11 @@ def plan_from_json(data: Any, source: str = "<plan>") -> Plan:
     except ScenarioError as exc:
         raise PlanError(exc.source, exc.key, exc.message) from None
     status = _need(data, "status", str, source)
-    objective = float(_need(data, "objective", (int, float), source))
+    raw_objective = data.get("objective")
+    if raw_objective is not None and (not isinstance(raw_objective, (int, float))
+                                      or isinstance(raw_objective, bool)):
+        raise PlanError(source, "objective", f"expected a number, got {type(raw_objective).__name__}")
+    objective = float("nan") if raw_objective is None else float(raw_objective)
     k1 = scenario.intervals + 1
     trajectories = []
     ids = {u.id for u in scenario.uavs}
