@@ -231,6 +231,14 @@ class Scenario:
         return np.array([reference[0] + d[0], reference[1] + d[1], self.final.altitude + d[2],
                          self.final.speed, self.final.course, self.final.flight_path_angle])
 
+    def first(self, n: int) -> Scenario:
+        """The scenario restricted to its first n UAVs and the formation's first n points."""
+        if not 1 <= n <= self.n:
+            raise ValueError(f"n must be within 1..{self.n}, got {n}")
+        form = Formation("custom" if self.formation.shape == "custom" else self.formation.shape,
+                         self.formation.spacing, self.formation.offsets[:n].copy())
+        return replace(self, uavs=self.uavs[:n], formation=form, name=f"{self.name}-n{n}")
+
     def with_changes(self, **changes: Any) -> Scenario:
         return replace(self, **changes)
 
