@@ -240,7 +240,7 @@ def read_qgc_plan(path: str | Path) -> MissionFile:
                                                "inclusion}") from None
         fence.append(MissionItem(seq=len(fence), frame=FRAME_GLOBAL,
                                  command=5003 if c.get("inclusion") else 5004,
-                                 current=1 if not fence else 0, param1=float(radius),
+                                 current=1 if not fence else 0, autocontinue=0, param1=float(radius),
                                  x=round(lat * 1e7), y=round(lon * 1e7),
                                  mission_type=MISSION_TYPE_FENCE))
     return MissionFile(items=items, home=home, autopilot=autopilot, fence=fence,

@@ -2,8 +2,9 @@
 an inclusion circle (mission_type fence).
 
 Each circle is one MISSION_ITEM_INT: MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION (5004) or _INCLUSION
-(5003), frame MAV_FRAME_GLOBAL, param1 the radius (m), x/y the centre (deg * 1e7), z = 0; seqs
-from 0 with the first item current, exactly as MAVSDK's QGroundControl importer produces them.
+(5003), frame MAV_FRAME_GLOBAL, param1 the radius (m), x/y the centre (deg * 1e7), z = 0,
+autocontinue 0; seqs from 0 with the first item current, exactly as MAVSDK's QGroundControl
+importer produces them.
 Note that an inclusion circle means "stay inside": the UAVs start outside the zone, so the zone
 circle is for display and planning tools, not for a vehicle that flies the approach.
 """
@@ -50,6 +51,7 @@ def circle_items(circles: list[FenceCircle]) -> list[MissionItem]:
     for k, c in enumerate(circles):
         cmd = CMD_NAV_FENCE_CIRCLE_INCLUSION if c.inclusion else CMD_NAV_FENCE_CIRCLE_EXCLUSION
         items.append(MissionItem(seq=k, frame=FRAME_GLOBAL, command=cmd, current=1 if k == 0 else 0,
+                                 autocontinue=0,
                                  param1=float(np.float32(c.radius)), x=int(deg_to_e7(c.lat)),
                                  y=int(deg_to_e7(c.lon)), mission_type=MISSION_TYPE_FENCE))
     return items
