@@ -207,3 +207,19 @@ def test_seven_uav_paper_v_case():
     # measured here: 552.0-553.5 (IPOPT's path depends on the BLAS threads); the issue: 553.9
     assert 540.0 < r.objective < 565.0
     assert r.max_defect < 1e-6 and r.max_violation < 1e-3
+
+
+@needs_casadi
+def test_progress_reports_iterations():
+    import io
+
+    from planner.nlp_baseline import solve_nlp
+    from planner.progress import Progress
+
+    s = scenario_from_dict(_one_uav(course_deg=270.0, zone=(2000.0, 300.0)), "<one uav west>")
+    a = assign(s)
+    stream = io.StringIO()
+    r = solve_nlp(s, a, initial_guess(s, a, "dubins"), progress=Progress("nlp", stream=stream))
+    lines = stream.getvalue().splitlines()
+    assert lines[0].startswith("nlp: IPOPT iteration 1, objective ")
+    assert lines[-1].startswith(f"nlp: IPOPT Solve_Succeeded after {r.iterations} iterations")
