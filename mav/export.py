@@ -83,8 +83,13 @@ def _e7_text(v: int) -> str:
     return f"{sign}{a // 10**7}.{a % 10**7:07d}"
 
 
+def _deg(value: int) -> float:
+    """Integer deg * 1e7 -> the shortest decimal with 7 places (reads back to the same integer)."""
+    return round(value / 1e7, 7)
+
+
 def _coord(value: int, frame: int) -> float:
-    return value / 1e7 if frame in GLOBAL_FRAMES else float(value)
+    return _deg(value) if frame in GLOBAL_FRAMES else float(value)
 
 
 def _qgc_item(it: MissionItem, jump_id: int) -> dict[str, Any]:
@@ -132,7 +137,7 @@ def qgc_plan_dict(mf: MissionFile, cruise_speed: float | None = None, hover_spee
     circles = []
     for it in mf.fence:
         if it.command in (5003, 5004):
-            circles.append({"circle": {"center": [it.lat, it.lon], "radius": it.param1},
+            circles.append({"circle": {"center": [_deg(it.x), _deg(it.y)], "radius": it.param1},
                             "inclusion": it.command == 5003, "version": 1})
     return {
         "fileType": "Plan",
