@@ -1,5 +1,5 @@
 """Exports read by independent readers: MAVSDK's QGroundControl and Mission Planner importers (given
-a real peer on loopback UDP: a pymavlink heartbeat sender claiming the autopilot type) and
+a real peer on loopback UDP: a heartbeat sender claiming the autopilot type) and
 pymavlink's MAVWPLoader see the same mission as the one built in memory; our own readers round
 trip all three formats; the `export` verb refuses bad plans with exit 2 and writes nothing."""
 
@@ -14,7 +14,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pymavlink import mavutil, mavwp
+from pymavlink import mavwp
+from pymavlink.dialects.v20 import common as mavlink2
 
 from mav.export import (
     MissionFile,
@@ -36,9 +37,8 @@ from planner.plan_io import plan_to_json, save_plan
 from planner.scenario import load_scenario
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
-MAV_AUTOPILOT = {"ardupilot": mavutil.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
-                 "px4": mavutil.mavlink.MAV_AUTOPILOT_PX4,
-                 "generic": mavutil.mavlink.MAV_AUTOPILOT_GENERIC}
+MAV_AUTOPILOT = {"ardupilot": mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, "px4": mavlink2.MAV_AUTOPILOT_PX4,
+                 "generic": mavlink2.MAV_AUTOPILOT_GENERIC}
 FIELDS = ("seq", "frame", "command", "current", "autocontinue", "param1", "param2", "param3", "param4",
           "x", "y", "z", "mission_type")
 
@@ -57,15 +57,18 @@ def _free_port() -> int:
 
 @contextmanager
 def mavsdk_mission_raw(autopilot: str):
-    """MAVSDK (ground station) on a loopback UDP port, discovering a real peer: a pymavlink
-    heartbeat sender claiming `autopilot` (its importers put home at seq 0 for ArduPilot only)."""
+    """MAVSDK (ground station) on a loopback UDP port, discovering a real peer: heartbeats encoded
+    by pymavlink and sent from a UDP socket, claiming `autopilot` (MAVSDK's importers put home at
+    seq 0 for ArduPilot only). The sender uses pymavlink's dialect directly, not a mavutil
+    connection, whose MAVLink 1 -> 2 auto-switch would change pymavlink's global dialect while
+    other code (mavwp) uses it."""
     from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk
     from mavsdk.plugins.mission_raw import MissionRaw
 
     sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     stop = threading.Event()
     beat = None
-    link = None
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         for _ in range(5):
             port = _free_port()
@@ -73,14 +76,19 @@ def mavsdk_mission_raw(autopilot: str):
                 break
         else:
             raise RuntimeError("MAVSDK could not bind a loopback port")
-        link = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1,
-                                          source_component=1)
+        sock.bind(("127.0.0.1", 0))
+        sock.setblocking(False)
+        encoder = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+        packet = bytes(encoder.heartbeat_encode(mavlink2.MAV_TYPE_FIXED_WING, MAV_AUTOPILOT[autopilot], 0,
+                                                0, mavlink2.MAV_STATE_STANDBY).pack(encoder))
 
         def heartbeats() -> None:
             while not stop.is_set():
-                link.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_FIXED_WING, MAV_AUTOPILOT[autopilot],
-                                        0, 0, mavutil.mavlink.MAV_STATE_STANDBY)
-                while link.recv_match(blocking=False) is not None:
+                sock.sendto(packet, ("127.0.0.1", port))
+                try:
+                    while sock.recv(4096):  # drop what MAVSDK sends back
+                        pass
+                except (BlockingIOError, OSError):
                     pass
                 stop.wait(0.1)
 
@@ -93,8 +101,7 @@ def mavsdk_mission_raw(autopilot: str):
         stop.set()
         if beat is not None:
             beat.join(2.0)
-        if link is not None:
-            link.close()
+        sock.close()
         sdk.destroy()
 
 
