@@ -9,6 +9,7 @@ scalar lookup (linear interpolation, clamped at the ends).
 
 from __future__ import annotations
 
+import bisect
 import functools
 import math
 from dataclasses import dataclass
@@ -29,25 +30,25 @@ class TrimTable:
     throttle_per_climb: tuple[float, ...]  # d throttle / d (g sin gamma) above level, per m/s^2
     throttle_per_sink: tuple[float, ...]  # same below level (positive number)
 
+    def __post_init__(self) -> None:
+        # rows as tuples for a fast scalar lookup
+        cols = (self.throttle, self.elevator, self.alpha, self.throttle_per_climb, self.throttle_per_sink)
+        object.__setattr__(self, "_rows", tuple(zip(*cols, strict=True)))
+
     def at(self, v: float) -> tuple[float, float, float, float, float]:
         """(throttle, elevator, alpha, throttle per m/s^2 up, per m/s^2 down) at airspeed v."""
         sp = self.speeds
-        if v <= sp[0] or len(sp) == 1:
-            i, w = 0, 0.0
-        elif v >= sp[-1]:
-            i, w = len(sp) - 2, 1.0
-        else:
-            i = 0
-            while sp[i + 1] < v:
-                i += 1
-            w = (v - sp[i]) / (sp[i + 1] - sp[i])
-        j = min(i + 1, len(sp) - 1)
-
-        def f(col: tuple[float, ...]) -> float:
-            return col[i] + w * (col[j] - col[i])
-
-        return (f(self.throttle), f(self.elevator), f(self.alpha), f(self.throttle_per_climb),
-                f(self.throttle_per_sink))
+        rows = self._rows  # type: ignore[attr-defined]
+        n = len(sp)
+        if n == 1 or v <= sp[0]:
+            return rows[0]
+        if v >= sp[-1]:
+            return rows[-1]
+        i = bisect.bisect_right(sp, v) - 1
+        w = (v - sp[i]) / (sp[i + 1] - sp[i])
+        a, b = rows[i], rows[i + 1]
+        return (a[0] + w * (b[0] - a[0]), a[1] + w * (b[1] - a[1]), a[2] + w * (b[2] - a[2]),
+                a[3] + w * (b[3] - a[3]), a[4] + w * (b[4] - a[4]))
 
 
 @functools.lru_cache(maxsize=16)

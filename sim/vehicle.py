@@ -9,7 +9,8 @@ DO_CHANGE_SPEED are flown at the speed the vehicle has when they are started.
 
 Modes: LOITER (the default, also without a mission: a circle tangent to the current course) and
 AUTO (fly the mission). MISSION_START, DO_SET_MODE AUTO, or DO_SET_MISSION_CURRENT in AUTO start
-the timed path at the current item, at that item's scheduled time (item 1 -> t = 0). A new
+the timed path at the current item, at that item's scheduled time (item 1 -> t = 0); a
+MISSION_START while the mission is already running (from its first or current item) resumes it. A new
 mission arriving while flying AUTO makes it loiter until started again. It starts airborne and
 armed; disarming in flight needs the force flag and cuts the engine.
 
@@ -332,6 +333,9 @@ class SitlVehicle(VehicleHooks):
         return MAV_RESULT_ACCEPTED
 
     def on_mission_start(self, first: int, last: int, now: float) -> int:
+        if self.mode == "AUTO" and self.mission_state == MISSION_STATE_ACTIVE and (
+                first <= 0 or first == self.mission_seq):
+            return MAV_RESULT_ACCEPTED  # already flying it: carry on (start or resume)
         return self._start(first if first > 0 else None)
 
     def on_set_current(self, seq: int, now: float) -> bool:
