@@ -12,6 +12,7 @@ nodes (SI units, radians), `command(...)` writes the four controls, `step()` adv
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import math
 import os
 import sys
@@ -47,9 +48,17 @@ def quiet_stdout() -> Iterator[None]:
         os.dup2(devnull, 1)
         yield
     finally:
+        _flush_c_stdio()  # JSBSim's std::cout goes through C stdio's buffer: empty it here
         os.dup2(saved, 1)
         os.close(saved)
         os.close(devnull)
+
+
+def _flush_c_stdio() -> None:
+    try:
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):
+        pass
 
 
 class SimError(InputError):

@@ -111,13 +111,14 @@ class Fleet:
     """The lockstep fleet (see the module docstring). Use as a context manager or `close()`."""
 
     def __init__(self, scenario: Scenario, options: FleetOptions | None = None) -> None:
+        self._closed = False
+        self.endpoints: list[VehicleEndpoint] = []
         self.scenario = scenario
         self.options = o = options or FleetOptions()
         if o.autopilot not in AUTOPILOT_TYPES:
             raise ValueError(f"autopilot must be one of {tuple(AUTOPILOT_TYPES)}, got {o.autopilot!r}")
         self.dt = 1.0 / scenario.sim.rate
         self.vehicles = [build_vehicle(scenario, i, o.wind, o.turbulence) for i in range(scenario.n)]
-        self.endpoints: list[VehicleEndpoint] = []
         rates = o.rates if o.rates is not None else (FAST_RATES if o.speed is None else None)
         try:
             if o.mavlink:
@@ -137,7 +138,6 @@ class Fleet:
         self._wall0 = time.monotonic()
         self._offset = 0.0  # endpoint clock = offset + t once the clock runs
         self._frozen: float | None = None
-        self._closed = False
 
     # -- info ----------------------------------------------------------------------------------
 

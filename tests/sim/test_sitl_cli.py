@@ -1,0 +1,116 @@
+"""`rendezvous sitl` and `rendezvous bench sitl` from the command line."""
+
+from __future__ import annotations
+
+import random
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from mav.links import parse_link
+from mav.protocol import MavlinkLink, PymavlinkSession
+from mav.vehicles import load_vehicles
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def free_base_port(n: int) -> int:
+    """A base port with n free consecutive UDP ports on 127.0.0.1."""
+    for _ in range(50):
+        base = random.randint(20000, 40000)
+        socks = []
+        try:
+            for k in range(n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", base + k))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free UDP ports")
+
+
+def test_sitl_serves_vehicles_writes_the_vehicles_file_and_stops_on_ctrl_c(configs, tmp_path):
+    base = free_base_port(7)
+    vehicles_file = tmp_path / "vehicles.toml"
+    proc = subprocess.Popen([sys.executable, "-m", "planner.cli", "sitl",
+                             str(configs / "paper-v-j3cub.toml"), "--base-port", str(base),
+                             "--speed", "1", "--vehicles", str(vehicles_file)],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        lines = []
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            if "Ctrl-C stops" in line:
+                break
+        text = "".join(lines)
+        for k in range(7):
+            assert f"UAV {k + 1}: udpout:127.0.0.1:{base + k}" in text
+        vehicles = load_vehicles(vehicles_file)
+        assert [(v.uav, v.connection, v.system_id) for v in vehicles] == [
+            (k + 1, f"udpout:127.0.0.1:{base + k}", k + 1) for k in range(7)]
+        with MavlinkLink(parse_link(vehicles[2].connection)) as link:
+            info = PymavlinkSession(link, 3).connect(5.0)
+            assert info.system_id == 3 and info.vehicle_type == 1
+            pos = link.channel(3).latest
+            assert link.channel(3).wait_for(lambda: "GLOBAL_POSITION_INT" in pos, 3.0)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=15.0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, err
+    assert "stopped (Ctrl-C)" in out
+    assert "Traceback" not in err
+
+
+def test_sitl_runs_a_duration_as_fast_as_possible_and_writes_the_log(run_cli, configs, tmp_path):
+    base = free_base_port(2)
+    scenario = tmp_path / "two.toml"  # the paper V with its first two UAVs
+    text = (configs / "paper-v-j3cub.toml").read_text()
+    head, *uavs = text.split("[[uavs]]")
+    sim_section = "[sim]" + text.split("[sim]")[1]
+    scenario.write_text(head + "".join("[[uavs]]" + u for u in uavs[:2]) + sim_section)
+    code, out, err = run_cli("sitl", scenario, "--base-port", base, "--speed", "0", "--duration", "3",
+                             "--log", tmp_path / "flight.csv", "--vehicles", tmp_path / "v.toml")
+    assert code == 0, err
+    rows = (tmp_path / "flight.csv").read_text().splitlines()
+    assert rows[0].startswith("t_s,uav,lat,lon,alt_m,x_m,y_m,h_m,speed_mps,course_rad,gamma_rad,"
+                              "roll_rad,pitch_rad,mission_seq")
+    assert len(rows) == 1 + 2 * 31  # 10 Hz for 3 s, both UAVs
+
+
+def test_sitl_bad_input_is_one_line_and_exit_2(run_cli, configs, tmp_path):
+    code, out, err = run_cli("sitl", tmp_path / "missing.toml")
+    assert code == 2 and err.count("\n") == 1 and "missing.toml" in err
+    bad = tmp_path / "bad.toml"
+    bad.write_text((configs / "paper-v-j3cub.toml").read_text().replace('airframe = "J3Cub"',
+                                                                       'airframe = "Nope"'))
+    code, out, err = run_cli("sitl", bad, "--duration", "1")
+    assert code == 2 and "sim.airframe: unknown airframe 'Nope'" in err and err.count("\n") == 1
+    base = free_base_port(7)
+    taken = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    taken.bind(("127.0.0.1", base + 3))
+    try:
+        code, out, err = run_cli("sitl", configs / "paper-v-j3cub.toml", "--base-port", base,
+                                 "--duration", "1")
+    finally:
+        taken.close()
+    assert code == 2 and "--base-port" in err and err.count("\n") == 1
+
+
+def test_bench_sitl_reports_the_real_time_factor(run_cli):
+    code, out, err = run_cli("bench", "sitl", "--seconds", "5")
+    assert code == 0, err
+    assert "real-time factor" in out and "target >= 50x" in out
