@@ -23,6 +23,73 @@ def register(sub: Any, bench: Any) -> None:
     b.add_argument("--out", type=Path, default=None, metavar="DIR")
     b.set_defaults(func=cmd_bench_assign)
 
+    p = sub.add_parser("plan", help="assignment + SCP trajectories -> DIR/plan.json and plan.png")
+    p.add_argument("scenario", type=Path, metavar="SCENARIO.toml")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR")
+    add_plan_options(p)
+    p.add_argument("--export", nargs="+", choices=("qgc", "wpl", "json"), default=None,
+                   metavar="FORMAT", help="also write each UAV's mission (qgc, wpl, json) into DIR")
+    p.add_argument("--autopilot", choices=("ardupilot", "px4", "generic"), default="ardupilot",
+                   help="mission flavour for --export")
+    p.add_argument("--quiet", action="store_true", help="no per-iteration table on stderr")
+    p.set_defaults(func=cmd_plan)
+
+    b = bench.add_parser("plan", help="the paper's Figures 10-12: objective and time for N = 1..7")
+    b.add_argument("--shapes", nargs="+", default=["v", "line", "column"])
+    b.add_argument("--sizes", type=int, nargs="+", default=list(range(1, 8)))
+    b.add_argument("--nlp", action="store_true", help="also solve P5 with CasADi + IPOPT")
+    b.add_argument("--large", type=int, default=20, help="UAVs of the generated large case (0: skip)")
+    b.add_argument("--repeats", type=int, default=1)
+    b.add_argument("--out", type=Path, default=Path("out/bench-plan"), metavar="DIR")
+    add_plan_options(b)
+    b.set_defaults(func=cmd_bench_plan)
+
+
+def add_plan_options(p: argparse.ArgumentParser) -> None:
+    """The planner's options, shared by `plan`, `bench plan` and `fly`."""
+    p.add_argument("--objective", choices=("l2", "energy"), default="l2",
+                   help="l2: sum ||u|| h (the paper's, SOCP); energy: sum ||u||^2 h (QP)")
+    p.add_argument("--solver", choices=("clarabel", "osqp", "cvxpy"), default="clarabel")
+    p.add_argument("--discretization", choices=("foh", "trapezoid"), default="foh",
+                   help="foh: exact with linear controls (default); trapezoid: the paper's Eq. 17")
+    p.add_argument("--trust-rule", choices=("paper", "ratio"), default=None,
+                   help="trust-region update (default: the planner's tuned setting)")
+    p.add_argument("--guess", choices=("dubins", "straight"), default="dubins")
+    p.add_argument("--assignment-solver", choices=("hungarian", "enumerate"), default="hungarian")
+    p.add_argument("--max-assignments", type=int, default=3,
+                   help="assignments tried, best first, before giving up")
+    p.add_argument("--max-iterations", type=int, default=None)
+
+
+def plan_options_from_args(args: argparse.Namespace) -> Any:
+    from dataclasses import replace
+
+    from planner.hierarchy import PlanOptions
+    from planner.lowlevel import LowLevelOptions
+    from planner.scp import ScpOptions
+    from planner.transcription import TranscriptionOptions
+
+    scp = ScpOptions(solver=args.solver)
+    if args.trust_rule:
+        scp = replace(scp, trust_rule=args.trust_rule)
+    if args.max_iterations:
+        scp = replace(scp, max_iterations=args.max_iterations)
+    if args.solver == "osqp" and args.objective != "energy":
+        from planner.errors import InputError
+
+        raise InputError(None, "--solver", "osqp solves quadratic programs only: use it with "
+                                           "--objective energy, or --solver clarabel")
+    low = LowLevelOptions(transcription=TranscriptionOptions(objective=args.objective,
+                                                             discretization=args.discretization),
+                          scp=scp, guess=args.guess)
+    if args.max_assignments < 1:
+        from planner.errors import InputError
+
+        raise InputError(None, "--max-assignments", "expected at least 1")
+    return PlanOptions(low=low, assignment_solver=args.assignment_solver,
+                       max_assignments=args.max_assignments)
+
+
 
 
 def assignment_table(scenario: Any, assignment: Any) -> str:
@@ -73,6 +140,92 @@ def cmd_assign(args: argparse.Namespace) -> int:
     plot_assignment(scenario, result, args.out / "assignment.png")
     print(f"wrote {args.out / 'assignment.json'} and {args.out / 'assignment.png'}")
     return 0
+
+
+def plan_summary(plan: Any) -> str:
+    s = plan.scenario
+    fc = plan.extra.get("fine_check", {})
+    lines = [f"{s.name}: {plan.status}",
+             "assignment: " + ", ".join(f"UAV {a['uav']} -> P{a['point']}" for a in plan.assignment),
+             f"objective ({plan.extra.get('objective_kind', 'l2')}): {plan.objective:.3f}",
+             f"iterations: {len(plan.iterations)}  time: {plan.timing.get('total_s', 0.0):.3f} s "
+             f"(assignment {plan.timing.get('assignment_s', 0.0) * 1e3:.1f} ms, "
+             f"convex solver {plan.timing.get('solver_s', 0.0):.3f} s)"]
+    if fc:
+        clr = fc.get("min_clearance_m")
+        clr_txt = "no obstacles" if clr is None else f"{clr:.2f} m"
+        lines.append(f"on the fine grid ({fc.get('dt', 0):g} s): min separation "
+                     f"{fc['min_separation_m']:.2f} m (R = {s.separation:g} m, planned with "
+                     f"{s.planning_separation:g} m), min obstacle clearance {clr_txt}, formation "
+                     f"error {fc['formation_error_m']:.3f} m")
+    for d in plan.extra.get("diagnosis", []):
+        lines.append(f"  {d}")
+    return "\n".join(lines)
+
+
+def run_plan(scenario: Any, options: Any, quiet: bool = False) -> Any:
+    """Plan with the iteration table on stderr; the `plan` verb and `fly` use it."""
+    import sys
+
+    from planner.hierarchy import plan
+    from planner.scp import TABLE_HEADER, format_row
+
+    state = {"header": False}
+
+    def log(row: dict[str, Any]) -> None:
+        if quiet:
+            return
+        if not state["header"]:
+            print(TABLE_HEADER, file=sys.stderr)
+            state["header"] = True
+        print(format_row(row), file=sys.stderr, flush=True)
+
+    def say(text: str) -> None:
+        if not quiet:
+            print(text, file=sys.stderr, flush=True)
+
+    return plan(scenario, options, log=log, say=say)
+
+
+def write_plan_outputs(plan: Any, out: Path) -> None:
+    from planner.fine_check import fine_check
+    from planner.plan_io import save_plan
+    from planner.plots import plot_plan
+
+    out.mkdir(parents=True, exist_ok=True)
+    save_plan(plan, out / "plan.json")
+    import numpy as np
+
+    S = np.array([tr.states for tr in plan.trajectories])
+    U = np.array([tr.controls for tr in plan.trajectories])
+    pts = tuple(tr.point - 1 for tr in plan.trajectories)
+    plot_plan(plan, out / "plan.png", fine_check(plan.scenario, pts, S, U))
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    from planner.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    options = plan_options_from_args(args)
+    plan = run_plan(scenario, options, args.quiet)
+    write_plan_outputs(plan, args.out)
+    print(plan_summary(plan))
+    written = [args.out / "plan.json", args.out / "plan.png"]
+    if args.export:
+        from mav.export import export_plan
+
+        for fmt in args.export:
+            written += export_plan(plan, args.out, fmt, args.autopilot, force=True,
+                                   source=str(args.out / "plan.json"))
+    print("wrote " + ", ".join(str(p) for p in written[:4])
+          + (f" and {len(written) - 4} more" if len(written) > 4 else ""))
+    return 0 if plan.converged else 1
+
+
+def cmd_bench_plan(args: argparse.Namespace) -> int:
+    from planner.bench_plan import run
+
+    return run(args)
 
 
 def cmd_bench_assign(args: argparse.Namespace) -> int:

@@ -18,27 +18,27 @@ from planner.scenario import Scenario
 GUESSES = ("dubins", "straight")
 
 
-def _finish(scenario: Scenario, i: int, t: np.ndarray, xy: np.ndarray, chi: np.ndarray,
+def _finish(scenario: Scenario, i: int, j: int, t: np.ndarray, xy: np.ndarray, chi: np.ndarray,
             h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """States and controls consistent with positions sampled at the node times."""
-    tf = scenario.rendezvous_time
-    ground = np.gradient(xy, t, axis=0)
-    ground_speed = np.hypot(ground[:, 0], ground[:, 1])
-    vs = np.gradient(h, t)
-    # a nominal speed: the mean ground speed over the path, kept inside the planning band
-    lo, hi = scenario.limits.planning_speed
-    length = float(np.sum(np.hypot(*np.diff(xy, axis=0).T)))
-    v_mean = np.clip(np.hypot(length / tf, (h[-1] - h[0]) / tf), lo, hi)
-    speed = np.full(len(t), v_mean)
-    gamma = np.arctan2(vs, np.maximum(ground_speed, 1e-3))
+    """States and controls at the node times from sampled positions, course and altitude.
+
+    The nominal speed and flight-path angle blend from the initial to the final state, so the
+    guess meets the initial (18) and terminal (23) conditions exactly; controls follow from it.
+    """
+    uav = scenario.uavs[i]
+    fin = scenario.final
+    w = t / scenario.rendezvous_time
+    speed = uav.speed + (fin.speed - uav.speed) * w
+    ground = np.hypot(*np.gradient(xy, t, axis=0).T)
+    gamma = np.arctan2(np.gradient(h, t), np.maximum(ground, 1e-3))
     glo, ghi = scenario.limits.flight_path_angle
     gamma = np.clip(gamma, glo, ghi)
-    dchi = np.gradient(chi, t)
-    u = np.column_stack([np.gradient(speed, t), speed * np.cos(gamma) * dchi,
+    gamma[0], gamma[-1] = uav.flight_path_angle, fin.flight_path_angle
+    u = np.column_stack([np.gradient(speed, t), speed * np.cos(gamma) * np.gradient(chi, t),
                          speed * np.gradient(gamma, t)])
     u = np.clip(u, scenario.limits.u_min, scenario.limits.u_max)
     states = np.column_stack([xy[:, 0], xy[:, 1], h, speed, chi, gamma])
-    states[0] = scenario.uavs[i].state  # the initial state is given
+    states[0] = uav.state  # the initial state is given
     return states, u
 
 
@@ -52,7 +52,7 @@ def dubins_guess(scenario: Scenario, assignment: Assignment) -> list[Trajectory]
         h0 = scenario.uavs[i].position[2]
         h1 = scenario.final.altitude + scenario.formation.offsets[j, 2]
         h = h0 + (h1 - h0) * t / scenario.rendezvous_time
-        states, u = _finish(scenario, i, t, pose[:, :2], pose[:, 2], h)
+        states, u = _finish(scenario, i, j, t, pose[:, :2], pose[:, 2], h)
         out.append(Trajectory(id=scenario.uavs[i].id, point=j + 1, t=t, states=states, controls=u))
     return out
 
@@ -76,7 +76,7 @@ def straight_guess(scenario: Scenario, assignment: Assignment) -> list[Trajector
         h0 = u0.position[2]
         h1 = scenario.final.altitude + scenario.formation.offsets[j, 2]
         h = h0 + (h1 - h0) * w[:, 0]
-        states, u = _finish(scenario, i, t, xy, chi, h)
+        states, u = _finish(scenario, i, j, t, xy, chi, h)
         out.append(Trajectory(id=u0.id, point=j + 1, t=t, states=states, controls=u))
     return out
 

@@ -1,0 +1,100 @@
+"""The low level for one assignment: initial guess -> SCP -> fine-grid check -> repair rounds.
+
+`plan_for_assignment` returns the trajectories of every UAV with an honest status: "converged"
+only when the SCP converged and the re-integrated plan holds every constraint between the nodes
+too (the formation within 3 m, separation and obstacles everywhere). When the fine grid finds a
+dip between two nodes, the margins at those nodes are raised and phase 2 continues from the
+current plan with a small trust region.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from planner.assignment import Assignment
+from planner.fine_check import FineCheck, fine_check, repair_margins
+from planner.guess import initial_guess
+from planner.scenario import Scenario
+from planner.scp import ScpOptions, ScpResult, solve_scp
+from planner.solvers import make_backend
+from planner.transcription import Nominal, Transcription, TranscriptionOptions
+
+FORMATION_TOLERANCE = 3.0  # m, the re-integrated formation error a delivered plan may have
+
+
+@dataclass(frozen=True)
+class LowLevelOptions:
+    transcription: TranscriptionOptions = field(default_factory=TranscriptionOptions)
+    scp: ScpOptions = field(default_factory=ScpOptions)
+    guess: str = "dubins"
+    repair_rounds: int = 4
+    repair_trust_scale: float = 0.02  # trust region of a repair round, times L0
+    fine_dt: float = 0.05
+
+
+@dataclass
+class LowLevelResult:
+    status: str
+    assignment: Assignment
+    nominal: Nominal
+    objective: float
+    iterations: list[dict[str, Any]]
+    check: FineCheck
+    scp: ScpResult
+    transcription: Transcription
+    repairs: int = 0
+    messages: list[str] = field(default_factory=list)
+    solve_time: float = 0.0
+
+
+def course_turns(guess_states: np.ndarray, final_course: float) -> np.ndarray:
+    """The multiple of 2 pi each UAV's terminal course is held at: where its guess ends."""
+    return np.round((guess_states[:, -1, 4] - final_course) / (2.0 * np.pi))
+
+
+def plan_for_assignment(scenario: Scenario, assignment: Assignment,
+                        options: LowLevelOptions | None = None,
+                        log: Callable[[dict[str, Any]], None] | None = None) -> LowLevelResult:
+    o = options or LowLevelOptions()
+    guess = initial_guess(scenario, assignment, o.guess)
+    S = np.array([g.states for g in guess])
+    U = np.array([g.controls for g in guess])
+    turns = course_turns(S, scenario.final.course)
+    tr = Transcription(scenario, assignment.points, o.transcription, course_turns=turns)
+    nominal = Nominal(S, U, np.array(scenario.zone.center, dtype=float))
+    backend = make_backend(o.scp.solver)
+    result = solve_scp(tr, nominal, o.scp, backend=backend, log=log)
+    iterations = list(result.iterations)
+    solve_time = result.solve_time
+    check = fine_check(scenario, assignment.points, result.nominal.states,
+                       result.nominal.controls, o.fine_dt)
+    repairs = 0
+    messages: list[str] = []
+    while (result.converged and not check.passes(scenario, FORMATION_TOLERANCE)
+           and repairs < o.repair_rounds):
+        if not repair_margins(tr, check):
+            break
+        repairs += 1
+        messages.append(f"repair round {repairs}: " + "; ".join(check.failures(scenario)))
+        scp2 = replace(o.scp, two_phase=False, phase2_trust_scale=o.repair_trust_scale,
+                       max_iterations=max(10, o.scp.max_iterations // 3))
+        again = solve_scp(tr, result.nominal, scp2, backend=backend, log=log)
+        for row in again.iterations:
+            row = dict(row, iteration=len(iterations) + 1, repair=repairs)
+            iterations.append(row)
+        solve_time += again.solve_time
+        result = again
+        check = fine_check(scenario, assignment.points, result.nominal.states,
+                           result.nominal.controls, o.fine_dt)
+    status = result.status
+    if status == "converged" and not check.passes(scenario, FORMATION_TOLERANCE):
+        status = "fine_check_failed"
+        messages += check.failures(scenario)
+    return LowLevelResult(status=status, assignment=assignment, nominal=result.nominal,
+                          objective=result.objective, iterations=iterations, check=check,
+                          scp=result, transcription=tr, repairs=repairs, messages=messages,
+                          solve_time=solve_time)

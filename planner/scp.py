@@ -1,0 +1,251 @@
+"""Sequential convex programming (the paper's Algorithm 1) over a `Transcription`.
+
+Phase 1 solves the subproblem without the avoidance half-spaces, phase 2 with them (its first
+nominal is phase 1's result, and the trust region restarts at L0). Two trust-region rules:
+- "paper": every subproblem solution becomes the nominal, and L halves whenever that solution
+  satisfies the linearized constraints (no slack used);
+- "ratio" (default): the ratio of actual to predicted decrease of a penalized merit decides:
+  reject and halve when the step made things worse, halve when the model was poor, double (up to
+  L0) when it was good and the step reached the trust region's edge.
+Convergence is the paper's (34), |s - s_bar| < eps componentwise, together with every constraint
+of the phase satisfied on the nonlinear problem; otherwise the status says why it stopped.
+The iteration state lives in one `ScpState`; every iteration adds a row to the table.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from planner.solvers import Backend, make_backend
+from planner.transcription import ALL_AVOIDANCE, STATE_SCALE, Avoid, Nominal, Transcription
+
+TRUST_RULES = ("ratio", "paper")
+# The paper's initial trust region L0 = (2000 m, 2000 m, 200 m, 20 m/s, 2 pi, pi).
+PAPER_TRUST0 = (2000.0, 2000.0, 200.0, 20.0, 2 * np.pi, np.pi)
+
+
+@dataclass(frozen=True)
+class ScpOptions:
+    trust_rule: str = "ratio"
+    trust0: tuple[float, ...] = PAPER_TRUST0
+    eps: tuple[float, ...] = (0.5, 0.5, 0.2, 0.05, 2e-3, 2e-3)  # (34), per state component
+    phase1_eps_factor: float = 20.0  # phase 1 only shapes the nominal for phase 2
+    defect_tol: float = 1e-5  # max |defect| / STATE_SCALE (1 cm of position)
+    violation_tol: float = 0.05  # m (obstacles, separation), and m/s, rad for bounds
+    energy_tol: float = 1e-3  # m/s^2
+    max_iterations: int = 60
+    phase1_max_iterations: int = 25
+    phase1_defect_tol: float = 1e-3  # phase 1 ends when roughly consistent
+    two_phase: bool = True
+    phase1_obstacles: bool = False  # True: obstacles already in phase 1, only separation waits
+    phase2_trust_scale: float = 1.0  # phase 2 restarts at L0 times this (the paper: 1)
+    shrink: float = 0.5  # trust-region factor of the "paper" rule
+    solver: str = "clarabel"
+
+
+@dataclass
+class ScpState:
+    """Everything the iteration carries from one step to the next."""
+
+    nominal: Nominal
+    trust: np.ndarray
+    phase: int
+    iteration: int = 0
+    phase_iteration: int = 0
+    failures: int = 0
+    solve_time: float = 0.0
+    history: list[dict[str, Any]] = field(default_factory=list)
+
+
+@dataclass
+class ScpResult:
+    status: str  # "converged", "max_iterations", "solver_failed"
+    nominal: Nominal
+    objective: float
+    iterations: list[dict[str, Any]]
+    solve_time: float  # s spent in the convex solver
+    total_time: float  # s for the whole SCP
+    violations: dict[str, float]  # the largest violation of each kind at the result
+
+    @property
+    def converged(self) -> bool:
+        return self.status == "converged"
+
+
+def _max(a: np.ndarray) -> float:
+    return float(np.max(a)) if a.size else 0.0
+
+
+def violation_summary(tr: Transcription, nom: Nominal, avoid: Avoid = ALL_AVOIDANCE
+                      ) -> dict[str, float]:
+    v = tr.violations(nom, avoid)
+    out = {"defect": _max(v["defect"] / STATE_SCALE), "defect_position_m":
+           _max(v["defect"][..., :3]), "state": _max(v["state"]), "control": _max(v["control"])}
+    for key in ("obstacle", "separation", "energy"):
+        if key in v:
+            out[key] = _max(v[key])
+    return out
+
+
+def satisfied(summary: dict[str, float], options: ScpOptions, defect_tol: float | None = None
+              ) -> bool:
+    """Every constraint of the nonlinear problem holds (to the tolerances) at the nodes."""
+    if summary["defect"] > (options.defect_tol if defect_tol is None else defect_tol):
+        return False
+    if summary["state"] > options.violation_tol or summary["control"] > 1e-6:
+        return False
+    for key in ("obstacle", "separation"):
+        if summary.get(key, 0.0) > options.violation_tol:
+            return False
+    return summary.get("energy", 0.0) <= options.energy_tol
+
+
+def phase_avoidance(phase: int, options: ScpOptions) -> Avoid:
+    if phase >= 2:
+        return ALL_AVOIDANCE
+    return Avoid(obstacles=options.phase1_obstacles, separation=False)
+
+
+def solve_scp(tr: Transcription, initial: Nominal, options: ScpOptions | None = None,
+              backend: Backend | None = None, log: Callable[[dict[str, Any]], None] | None = None
+              ) -> ScpResult:
+    """Run Algorithm 1 from `initial` and return the last accepted trajectory with a status."""
+    o = options or ScpOptions()
+    if o.trust_rule not in TRUST_RULES:
+        raise ValueError(f"trust_rule must be one of {TRUST_RULES}")
+    backend = backend or make_backend(o.solver)
+    soft_tr: Transcription | None = None
+    soft_backend: Backend | None = None
+    t_start = time.perf_counter()
+    trust0 = np.array(o.trust0, dtype=float)
+    eps = np.array(o.eps, dtype=float)
+    st = ScpState(nominal=initial.copy(), trust=trust0.copy(), phase=1 if o.two_phase else 2)
+    if not o.two_phase:
+        st.trust = trust0 * o.phase2_trust_scale
+    status = "max_iterations"
+
+    def next_phase() -> None:
+        st.phase, st.phase_iteration = 2, 0
+        st.trust = trust0 * o.phase2_trust_scale
+
+    while st.iteration < o.max_iterations:
+        st.iteration += 1
+        st.phase_iteration += 1
+        phase = st.phase
+        avoid = phase_avoidance(phase, o)
+        form = tr
+        # the hard form first, unless the nominal breaks an avoidance constraint by more than
+        # the trust region can mend (then the hard subproblem would be infeasible)
+        v_nom = violation_summary(tr, st.nominal, avoid)
+        worst = max(v_nom.get("obstacle", 0.0), 0.5 * v_nom.get("separation", 0.0))
+        if not tr.options.soft and worst > 0.5 * float(np.hypot(st.trust[0], st.trust[1])):
+            soft_tr = soft_tr or tr.soft_twin()
+            form = soft_tr
+        res = None
+        if form is tr:
+            res = backend.solve(tr.program(st.nominal, st.trust, avoid))
+            st.solve_time += res.solve_time
+        if res is None or (not res.ok and not tr.options.soft):
+            soft_tr = soft_tr or tr.soft_twin()
+            soft_backend = soft_backend or make_backend(o.solver)
+            form = soft_tr
+            res = soft_backend.solve(soft_tr.program(st.nominal, st.trust, avoid))
+            st.solve_time += res.solve_time
+        row: dict[str, Any] = {"phase": phase, "iteration": st.iteration,
+                               "trust": float(st.trust[0]), "solve_time": res.solve_time,
+                               "solver_status": res.status + (" (soft)" if form is not tr else ""),
+                               "solver_iterations": res.iterations,
+                               "active_rows": list(form.last_active)}
+        if not res.ok:
+            st.failures += 1
+            st.trust = st.trust * 0.5
+            row.update(cost=tr.control_cost(st.nominal.controls), accepted=False)
+            _record(st, row, log)
+            if st.failures >= 4:
+                status = "solver_failed"
+                break
+            continue
+        st.failures = 0
+        assert res.z is not None
+        cand = form.unpack(res.z)
+        step = np.max(np.abs(cand.states - st.nominal.states).reshape(-1, 6), axis=0)
+        j_old = tr.merit(st.nominal, avoid)
+        j_new = tr.merit(cand, avoid)
+        j_lin = form.linear_merit(res.z)
+        predicted = j_old - j_lin
+        rho = (j_old - j_new) / predicted if abs(predicted) > 1e-12 else 1.0
+        summary = violation_summary(tr, cand, avoid)
+        accept = True
+        reach = float(np.max(step / st.trust))  # 1.0: the step reached the trust region's edge
+        if o.trust_rule == "paper":
+            # every solution becomes the nominal; L shrinks when it meets the linearized
+            # constraints (always, in the hard form)
+            if form.slack_penalty(res.z) < 1e-6 * max(1.0, abs(j_lin)):
+                st.trust = st.trust * o.shrink
+        else:
+            # shrink relative to the step actually taken, so that a trust region much larger
+            # than the steps does not cost one rejected iteration per halving
+            if predicted > 1e-9 * max(1.0, abs(j_old)) and rho < 1e-4:
+                accept = False
+                st.trust = st.trust * 0.5 * max(reach, 1e-3)
+            elif rho < 0.25:
+                st.trust = st.trust * 0.5 * max(reach, 1e-3)
+            elif rho > 0.75 and reach > 0.99:
+                st.trust = np.minimum(st.trust * 2.0, trust0)
+        if phase == 1:
+            small_step = bool(np.all(step < eps * o.phase1_eps_factor))
+            done = accept and small_step and satisfied(summary, o, o.phase1_defect_tol)
+        else:
+            small_step = bool(np.all(step < eps))
+            done = accept and small_step and satisfied(summary, o)
+        row.update(cost=tr.control_cost(cand.controls), merit=j_new, predicted=predicted,
+                   rho=float(rho), defect=summary["defect"],
+                   defect_position_m=summary["defect_position_m"],
+                   violation=max(summary.get(k, 0.0) for k in
+                                 ("state", "obstacle", "separation", "energy")),
+                   step_position_m=float(max(step[0], step[1])), accepted=accept)
+        _record(st, row, log)
+        if accept:
+            st.nominal = cand
+        if done:
+            if phase == 1:
+                next_phase()
+                continue
+            status = "converged"
+            break
+        if phase == 1 and st.phase_iteration >= o.phase1_max_iterations:
+            next_phase()
+        elif float(np.max(st.trust / trust0)) < 1e-7:
+            status = "trust_region_collapsed"
+            break
+    final = violation_summary(tr, st.nominal, ALL_AVOIDANCE)
+    if status == "converged" and not satisfied(final, o):
+        status = "max_iterations"
+    return ScpResult(status=status, nominal=st.nominal, objective=tr.control_cost(st.nominal.controls),
+                     iterations=st.history, solve_time=st.solve_time,
+                     total_time=time.perf_counter() - t_start, violations=final)
+
+
+def _record(st: ScpState, row: dict[str, Any], log: Callable[[dict[str, Any]], None] | None) -> None:
+    st.history.append(row)
+    if log is not None:
+        log(row)
+
+
+def format_row(row: dict[str, Any]) -> str:
+    """One line of the per-iteration table."""
+    def num(key: str, fmt: str) -> str:
+        v = row.get(key)
+        return format(v, fmt) if isinstance(v, (int, float)) else "-"
+    return (f"{row['phase']:>2} {row['iteration']:>3} {num('cost', '10.3f')} {num('defect', '9.2e')} "
+            f"{num('violation', '9.2e')} {num('trust', '8.1f')} {num('rho', '7.2f')} "
+            f"{row['solve_time'] * 1e3:7.1f} {row['solver_status']:<17} "
+            f"{'' if row.get('accepted', True) else 'rejected'}")
+
+
+TABLE_HEADER = ("ph  it       cost    defect violation    trust     rho  ms     solver status")

@@ -1,0 +1,177 @@
+"""Convex solver backends for the SCP subproblems: one small class per solver behind a registry.
+
+Every backend takes a `planner.transcription.ConicProgram` (Clarabel's conic form) and returns
+a `SolveResult`. Backends keep their workspace between iterations and only update numbers when
+the sparsity pattern is unchanged (Clarabel's and OSQP's `update`).
+- "clarabel": interior point, handles both objectives (SOCP and QP); the default.
+- "osqp": ADMM, for the quadratic "energy" objective only (no cones).
+- "cvxpy": the same program handed to cvxpy (any of its installed solvers, CLARABEL by default);
+  slower, an independent path used to cross-check the direct backends.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from planner.transcription import ConicProgram
+
+
+@dataclass
+class SolveResult:
+    z: np.ndarray | None
+    status: str  # "solved", "solved_inaccurate", "infeasible", "max_iterations", "error: ..."
+    solve_time: float  # s, wall time of the solve call (set-up included)
+    iterations: int = 0
+
+    @property
+    def ok(self) -> bool:
+        return self.z is not None and self.status in ("solved", "solved_inaccurate")
+
+
+class Backend:
+    name = "base"
+    supports_cones = True
+
+    def solve(self, program: ConicProgram) -> SolveResult:  # pragma: no cover - interface
+        raise NotImplementedError
+
+
+class ClarabelBackend(Backend):
+    name = "clarabel"
+
+    def __init__(self, tol: float = 1e-6, max_iter: int = 100) -> None:
+        import clarabel
+
+        self._clarabel = clarabel
+        self.settings = clarabel.DefaultSettings()
+        self.settings.verbose = False
+        self.settings.presolve_enable = False  # keeps the data updatable in place
+        self.settings.input_sparse_dropzeros = False
+        self.settings.tol_gap_abs = tol
+        self.settings.tol_gap_rel = tol
+        self.settings.tol_feas = tol
+        self.settings.max_iter = max_iter
+        self.settings.max_threads = 1  # threads spin and lose on a busy 2-core machine
+        self.settings.direct_solve_method = "qdldl"  # "auto" picks a slower supernodal solver here
+        self._solver = None
+        self._pattern: tuple | None = None
+
+    def _cones(self, program: ConicProgram) -> list:
+        c = self._clarabel
+        cones = []
+        if program.zero:
+            cones.append(c.ZeroConeT(program.zero))
+        if program.nonneg:
+            cones.append(c.NonnegativeConeT(program.nonneg))
+        cones += [c.SecondOrderConeT(d) for d in program.soc]
+        return cones
+
+    def solve(self, program: ConicProgram) -> SolveResult:
+        t0 = time.perf_counter()
+        P = sp.triu(program.P, format="csc")
+        if self._solver is not None and self._pattern == program.pattern:
+            self._solver.update(q=program.q, A=program.A, b=program.b)
+        else:
+            self._solver = self._clarabel.DefaultSolver(P, program.q, program.A, program.b,
+                                                        self._cones(program), self.settings)
+            self._pattern = program.pattern
+        sol = self._solver.solve()
+        status = str(sol.status)
+        name = {"Solved": "solved", "AlmostSolved": "solved_inaccurate",
+                "PrimalInfeasible": "infeasible", "AlmostPrimalInfeasible": "infeasible",
+                "DualInfeasible": "unbounded", "MaxIterations": "max_iterations",
+                "MaxTime": "max_time", "InsufficientProgress": "solved_inaccurate",
+                "NumericalError": "error: numerical"}.get(status, status.lower())
+        z = np.asarray(sol.x) if name in ("solved", "solved_inaccurate", "max_iterations") else None
+        if name == "max_iterations":
+            name = "solved_inaccurate"
+        return SolveResult(z=z, status=name, solve_time=time.perf_counter() - t0,
+                           iterations=int(sol.iterations))
+
+
+class OsqpBackend(Backend):
+    name = "osqp"
+    supports_cones = False
+
+    def __init__(self, tol: float = 1e-6, max_iter: int = 20000) -> None:
+        import osqp
+
+        self._osqp = osqp
+        self.tol = tol
+        self.max_iter = max_iter
+        self._solver = None
+        self._pattern: tuple | None = None
+
+    def solve(self, program: ConicProgram) -> SolveResult:
+        if program.soc:
+            raise ValueError("OSQP solves quadratic programs only: use --objective energy, or "
+                             "--solver clarabel for the l2 objective")
+        t0 = time.perf_counter()
+        lo = np.concatenate([program.b[:program.zero], np.full(program.nonneg, -np.inf)])
+        hi = program.b[: program.zero + program.nonneg]
+        A = program.A
+        P = sp.triu(program.P, format="csc")
+        if self._solver is not None and self._pattern == program.pattern:
+            self._solver.update(q=program.q, l=lo, u=hi, Ax=A.data)
+        else:
+            self._solver = self._osqp.OSQP()
+            self._solver.setup(P=P, q=program.q, A=A, l=lo, u=hi, verbose=False, eps_abs=self.tol,
+                               eps_rel=self.tol, max_iter=self.max_iter, polishing=True,
+                               warm_starting=True, adaptive_rho=True)
+            self._pattern = program.pattern
+        res = self._solver.solve()
+        status = str(res.info.status).lower()
+        ok = status.startswith("solved")
+        name = "solved" if status == "solved" else ("solved_inaccurate" if ok else status)
+        return SolveResult(z=np.asarray(res.x) if ok else None, status=name,
+                           solve_time=time.perf_counter() - t0, iterations=int(res.info.iter))
+
+
+class CvxpyBackend(Backend):
+    name = "cvxpy"
+
+    def __init__(self, solver: str = "CLARABEL") -> None:
+        self.solver = solver
+
+    def solve(self, program: ConicProgram) -> SolveResult:
+        import cvxpy as cp
+
+        t0 = time.perf_counter()
+        n = program.A.shape[1]
+        z = cp.Variable(n)
+        A = program.A.tocsr()
+        b = program.b
+        nz, nn = program.zero, program.nonneg
+        cons = [A[:nz] @ z == b[:nz], A[nz:nz + nn] @ z <= b[nz:nz + nn]]
+        row = nz + nn
+        for d in program.soc:
+            s = b[row:row + d] - A[row:row + d] @ z
+            cons.append(cp.SOC(s[0], s[1:]))
+            row += d
+        obj = program.q @ z
+        if program.P.nnz:
+            obj = obj + 0.5 * cp.quad_form(z, cp.psd_wrap(program.P))
+        prob = cp.Problem(cp.Minimize(obj), cons)
+        try:
+            prob.solve(solver=self.solver)
+        except cp.error.SolverError as exc:
+            return SolveResult(None, f"error: {exc}", time.perf_counter() - t0)
+        status = {"optimal": "solved", "optimal_inaccurate": "solved_inaccurate"}.get(
+            prob.status, prob.status)
+        value = None if z.value is None else np.asarray(z.value)
+        return SolveResult(value, status, time.perf_counter() - t0)
+
+
+SOLVERS: dict[str, type[Backend]] = {"clarabel": ClarabelBackend, "osqp": OsqpBackend,
+                                     "cvxpy": CvxpyBackend}
+
+
+def make_backend(name: str) -> Backend:
+    try:
+        return SOLVERS[name]()
+    except KeyError:
+        raise ValueError(f"unknown solver {name!r}; expected one of {', '.join(SOLVERS)}") from None
