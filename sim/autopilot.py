@@ -60,7 +60,8 @@ class AutopilotConfig:
     # energy (TECS)
     k_energy_p: float = 0.25  # throttle per m/s^2 of energy-rate error
     k_energy_i: float = 0.15  # throttle per m/s of accumulated energy-rate error
-    climb_trade: float = 0.6  # share of a saturated energy rate taken from the climb
+    climb_trade: float = 0.8  # share of the energy rate a pinned throttle misses taken from the climb
+    saturation_time_constant: float = 0.5  # s
     # inner loops
     k_gamma_p: float = 0.8
     k_gamma_i: float = 0.4
@@ -111,7 +112,7 @@ class Autopilot:
         self._i_roll = trimmed.aileron
         self._i_gamma = 0.0
         self._i_energy = 0.0
-        self._thr_sat = 0
+        self._sat = 0.0  # 0..1: how much the throttle has been pinned at a limit lately
         # last commands (telemetry, logs)
         self.bank_cmd = 0.0
         self.gamma_cmd = 0.0
@@ -190,30 +191,32 @@ class Autopilot:
         vdot_c = _clip(a_t, -cfg.speed_rate_max, cfg.speed_rate_max)
         vdot_c = _clip(vdot_c, 0.5 * (vmin - va), 0.5 * (cfg.speed_max - va))
         hdot = _clip(hdot, -cfg.sink_max, cfg.climb_max)
-        sin_g = _clip(hdot / va, -0.5, 0.5)
-        if self._thr_sat:  # TECS: the engine cannot follow, take part of it from the climb
-            sin_g -= self._thr_sat * cfg.climb_trade * abs(vdot_c) / G_ACCEL
-        gamma_c = math.asin(sin_g)
-        self.bank_cmd, self.gamma_cmd, self.speed_rate_cmd = bank, gamma_c, vdot_c
-
+        sin_alt = hdot / va
         thr_trim, elev_trim, alpha_trim, k_up, k_down = self.trim.at(va)
-        # total energy rate -> throttle
-        e_c = vdot_c + G_ACCEL * sin_g
+        # total energy rate (dV/dt + g sin gamma) -> throttle
+        e_c = vdot_c + G_ACCEL * sin_alt
         e_m = self._vdot + G_ACCEL * _clip(vu / va, -1.0, 1.0)
+        # TECS balance: while the throttle is pinned the energy rate it cannot give is taken
+        # from the climb (a share climb_trade of it), so that the speed, i.e. the timing, holds
+        short = (e_c - e_m) * self._sat
+        sin_g = _clip(sin_alt - cfg.climb_trade * short / G_ACCEL, -cfg.sink_max / va,
+                      cfg.climb_max / va)
+        gamma_c = math.asin(_clip(sin_g, -0.5, 0.5))
+        self.bank_cmd, self.gamma_cmd, self.speed_rate_cmd = bank, gamma_c, vdot_c
         cos_phi = max(math.cos(s.phi), 0.3)
         ff = e_c * (k_up if e_c > 0.0 else k_down)
         turn = (1.0 / cos_phi - 1.0) * 0.15  # induced drag in turns
         err = e_c - e_m
         thr = thr_trim + ff + turn + cfg.k_energy_p * err + self._i_energy
+        pinned = 0
         if thr > 1.0:
-            self._thr_sat = 1 if e_c > 0.0 else 0
+            pinned = 1 if err > 0.0 else 0
             thr = 1.0
         elif thr < 0.0:
-            self._thr_sat = -1 if e_c < 0.0 else 0
+            pinned = -1 if err < 0.0 else 0
             thr = 0.0
-        else:
-            self._thr_sat = 0
-        if not (self._thr_sat > 0 and err > 0.0) and not (self._thr_sat < 0 and err < 0.0):
+        self._sat += dt / (cfg.saturation_time_constant + dt) * ((1.0 if pinned else 0.0) - self._sat)
+        if not pinned:
             self._i_energy = _clip(self._i_energy + cfg.k_energy_i * err * dt, -0.3, 0.3)
 
         # flight path -> pitch -> elevator
