@@ -251,7 +251,7 @@ class VehicleEndpoint:
                  component_id: int = 1, autopilot: int = MAV_AUTOPILOT_GENERIC,
                  signing_key: Any = None, require_signing: bool = False,
                  rates: dict[str, float] | None = None, item_timeout: float = 0.25, retries: int = 5,
-                 validate: Validator | None = None) -> None:
+                 validate: Validator | None = None, legacy_requests: bool = False) -> None:
         self.vehicle = vehicle
         self.system_id = system_id
         self.component_id = component_id
@@ -280,7 +280,8 @@ class VehicleEndpoint:
         self.port = self.sock.getsockname()[1]
         self._remotes: list[tuple[str, int]] = []
         self.missions = MissionServer(system_id, component_id, self.send, item_timeout=item_timeout,
-                                      retries=retries, validate=validate, on_change=self._mission_changed)
+                                      retries=retries, validate=validate, on_change=self._mission_changed,
+                                      legacy_requests=legacy_requests)
         self._handlers: dict[int, CommandHandler] = {
             MAV_CMD_MISSION_START: self._cmd_mission_start,
             MAV_CMD_DO_SET_MODE: self._cmd_set_mode,

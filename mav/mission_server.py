@@ -21,6 +21,9 @@ Handled (addressed to our system id, component id or 0), for mission, fence and 
   list as it was at its MISSION_REQUEST_LIST even if an upload completes meanwhile.
 - clear: MISSION_CLEAR_ALL (one type, or MAV_MISSION_TYPE_ALL) -> MISSION_ACK.
 
+With `legacy_requests` the server asks for items with the older MISSION_REQUEST, as ArduPlane
+does (to test ground stations against that behaviour).
+
 `on_change(mission_type, items, now)` is called whenever a stored list changes through the
 protocol (a complete upload, a clear). Stored lists are `mav.items.MissionItem` lists.
 """
@@ -110,7 +113,7 @@ class MissionServer:
                  mission_types: tuple[int, ...] = (MISSION_TYPE_MISSION, MISSION_TYPE_FENCE,
                                                    MISSION_TYPE_RALLY),
                  validate: Validator | None = None, on_change: ChangeHook | None = None,
-                 rerequest_gap: float = 0.02, memory: float = 10.0) -> None:
+                 rerequest_gap: float = 0.02, memory: float = 10.0, legacy_requests: bool = False) -> None:
         self.system_id = system_id
         self.component_id = component_id
         self.send: Callable[[Any], None] = send or (lambda msg: None)
@@ -122,6 +125,7 @@ class MissionServer:
         self.on_change = on_change
         self.rerequest_gap = rerequest_gap
         self.memory = memory
+        self.legacy_requests = legacy_requests
         self.stats = ServerStats()
         self._ml = mavlink_module()
         self._stored: dict[int, list[MissionItem]] = {t: [] for t in self.mission_types}
@@ -197,8 +201,9 @@ class MissionServer:
 
     def _request(self, up: _Upload, now: float) -> None:
         seq = len(up.items)
-        self.send(self._ml.MAVLink_mission_request_int_message(up.partner[0], up.partner[1], seq,
-                                                               up.mission_type))
+        make = (self._ml.MAVLink_mission_request_message if self.legacy_requests
+                else self._ml.MAVLink_mission_request_int_message)
+        self.send(make(up.partner[0], up.partner[1], seq, up.mission_type))
         up.last_request = now
         self.stats.requests_sent += 1
 

@@ -251,8 +251,12 @@ class StandaloneFleet:
     def create(cls, count: int | list[int], *, lat: float = 47.397742, lon: float = 8.545594,
                alt_amsl: float = 588.0, autopilot: int = MAV_AUTOPILOT_GENERIC, signing_key: Any = None,
                require_signing: bool = False, moving: bool = True, max_seconds: float = 120.0,
-               item_timeout: float = 0.25, retries: int = 5, **vehicle_kw: Any) -> StandaloneFleet:
-        """`count` vehicles (or one per UAV id in a list), system id = UAV id, each on a free port."""
+               item_timeout: float = 0.25, retries: int = 5, endpoint_kw: dict[str, Any] | None = None,
+               **vehicle_kw: Any) -> StandaloneFleet:
+        """`count` vehicles (or one per UAV id in a list), system id = UAV id, each on a free port.
+
+        `endpoint_kw` goes to every `VehicleEndpoint` (e.g. `validate`, `legacy_requests`), the other
+        keywords to every `PointVehicle`."""
         ids = list(range(1, count + 1)) if isinstance(count, int) else list(count)
         endpoints = []
         try:
@@ -261,7 +265,7 @@ class StandaloneFleet:
                                        moving=moving, **vehicle_kw)
                 endpoints.append(VehicleEndpoint(vehicle, uav, autopilot=autopilot, signing_key=signing_key,
                                                  require_signing=require_signing, item_timeout=item_timeout,
-                                                 retries=retries))
+                                                 retries=retries, **(endpoint_kw or {})))
         except BaseException:
             for ep in endpoints:
                 ep.close()

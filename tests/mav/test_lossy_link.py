@@ -1,0 +1,116 @@
+"""Uploads through a lossy UDP relay on loopback: 20 % of the datagrams dropped each way, some
+duplicated and reordered, the uploads still finish and verify equal; a link cut during a
+transfer fails it within the protocol's bounded time, with a clear error, and the vehicle keeps
+its previous mission."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from mav.compare import compare_missions
+from mav.items import MissionItem
+from mav.links import parse_link
+from mav.protocol import MavlinkLink, PymavlinkSession
+from mav.relay import LossyRelay
+from mav.standalone import StandaloneFleet
+from mav.transfer import MissionTimeout, TransferTiming
+from mav.upload import Missions, UploadJob, upload_all
+from mav.vehicles import Vehicle
+
+
+def mission(n, shift=0):
+    return [MissionItem(seq=k, frame=6, command=16, current=int(k == 0), param2=5.0 + k % 3,
+                        x=473977420 + 1100 * k + shift, y=85455940 + 400 * k, z=200.0 + 0.5 * k)
+            for k in range(n)]
+
+
+def vehicle_on(uav, connection):
+    return Vehicle(uav=uav, connection=connection, link=parse_link(connection), system_id=uav)
+
+
+def test_lossy_link_uploads_finish_and_verify():
+    with StandaloneFleet.create(3, max_seconds=90) as fleet:
+        relays = [LossyRelay(("127.0.0.1", ep.port), loss=0.2, duplicate=0.1, reorder=0.15, seed=11 + k,
+                             max_seconds=90).start() for k, ep in enumerate(fleet.endpoints)]
+        try:
+            missions = {ep.system_id: mission(60, shift=ep.system_id) for ep in fleet.endpoints}
+            jobs = [UploadJob(vehicle_on(ep.system_id, r.connection),
+                              lambda ap, m=missions[ep.system_id]: Missions(mission=m))
+                    for ep, r in zip(fleet.endpoints, relays, strict=True)]
+            reports = upload_all(jobs, discovery_timeout=10)
+            assert all(r.ok for r in reports), [r.error for r in reports]
+            for ep in fleet.endpoints:
+                assert compare_missions(missions[ep.system_id], ep.missions.items()) == []
+            for r in relays:  # the link really was bad, both ways
+                assert r.to_vehicle.dropped > 0.1 * r.to_vehicle.received
+                assert r.to_ground.dropped > 0.1 * r.to_ground.received
+                assert r.to_vehicle.duplicated > 0 and r.to_ground.delayed > 0
+            assert sum(ep.missions.stats.out_of_sequence for ep in fleet.endpoints) > 0
+        finally:
+            for r in relays:
+                r.stop()
+
+
+def test_link_cut_during_upload_fails_in_bounded_time_and_the_old_mission_stays():
+    with StandaloneFleet.create(1, max_seconds=60) as fleet:
+        ep = fleet.endpoint(1)
+        with LossyRelay(("127.0.0.1", ep.port), max_seconds=60) as relay:
+            link = MavlinkLink(parse_link(relay.connection)).open()
+            try:
+                s = PymavlinkSession(link, 1)
+                s.connect(5)
+                old = mission(20)
+                s.upload(old)
+                cut_at = []
+
+                def cut(done, total):
+                    if done == 10 and not cut_at:
+                        relay.loss = 1.0
+                        cut_at.append(time.monotonic())
+
+                with pytest.raises(MissionTimeout) as exc:
+                    s.upload(mission(40, shift=3), progress=cut)
+                waited = time.monotonic() - cut_at[0]
+                budget = s.client.timing.item_budget  # 6 x 250 ms
+                assert waited <= budget + 0.5, waited
+                assert "system 1" in str(exc.value) and "stalled after item 10" in str(exc.value)
+                assert "no answer for" in str(exc.value)
+                assert ep.missions.items() == old  # partial upload discarded
+                relay.loss = 0.0
+                assert s.download() == old
+                time.sleep(0.3)  # the vehicle's own retries have run out meanwhile
+                assert ep.missions.stats.uploads_failed == 1
+            finally:
+                link.close()
+
+
+def test_total_loss_fails_every_vehicle_with_a_clear_error_within_the_budget():
+    timing = TransferTiming(timeout=0.3, item_timeout=0.1, retries=5)
+    with StandaloneFleet.create(2, max_seconds=60) as fleet:
+        relays = [LossyRelay(("127.0.0.1", ep.port), max_seconds=60).start() for ep in fleet.endpoints]
+        try:
+            previous = mission(5, shift=99)
+            for ep in fleet.endpoints:
+                ep.missions.load(previous)
+
+            def build(ap, relay):
+                relay.loss = 1.0  # after discovery: the link dies before the upload
+                return Missions(mission=mission(30))
+
+            jobs = [UploadJob(vehicle_on(ep.system_id, r.connection), lambda ap, r=r: build(ap, r))
+                    for ep, r in zip(fleet.endpoints, relays, strict=True)]
+            t0 = time.monotonic()
+            reports = upload_all(jobs, discovery_timeout=5, timing=timing, attempts=3)
+            elapsed = time.monotonic() - t0
+            assert not any(r.ok for r in reports)
+            assert elapsed <= 3 * timing.budget + 1.0, elapsed  # bounded, whatever the attempts
+            for r in reports:
+                assert r.stage == "upload" and f"UAV {r.uav}" in r.error
+                assert "no MISSION_REQUEST" in r.error and "gone silent" in r.error
+            for ep in fleet.endpoints:
+                assert ep.missions.items() == previous
+        finally:
+            for r in relays:
+                r.stop()
