@@ -397,6 +397,8 @@ class VehicleEndpoint:
             return
         if addr in self._remotes:
             self._remotes.remove(addr)
+        else:
+            self._due.pop("HEARTBEAT", None)  # a new ground station hears from us at once
         self._remotes.append(addr)
         del self._remotes[:-MAX_REMOTES]
 

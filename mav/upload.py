@@ -66,6 +66,8 @@ class VehicleReport:
     connect_s: float = 0.0
     upload_s: float = 0.0
     verify_s: float = 0.0
+    verified: bool = False  # the mission (and fence) read back equal
+    held_back: bool = False  # verified and ready, not started because another vehicle failed
     armed_by_us: bool = False
     started: bool = False
     start_result: int | None = None
@@ -195,6 +197,7 @@ def _run_vehicle(job: UploadJob, session: Any, report: VehicleReport, *, autopil
             report.fence_items = len(missions.fence)
             upload_verified(session, missions.fence, MISSION_TYPE_FENCE, ap, attempts, report)
         upload_verified(session, missions.mission, MISSION_TYPE_MISSION, ap, attempts, report)
+        report.verified = True
         report.progress = "verified"
         if not start:
             report.stage = "done"
@@ -211,8 +214,10 @@ def _run_vehicle(job: UploadJob, session: Any, report: VehicleReport, *, autopil
         assert gate is not None
         released = gate.arrive(True, report.label)
         if released is None:
+            report.held_back = True
             report.error = ("not started: " + ", ".join(gate.failed) + " failed") if gate.failed else \
                 "not started: the start gate timed out"
+            report.progress = "not started"
             return
         report.start_sent_s = time.monotonic() - released
         result = session.start(ap)

@@ -1,0 +1,183 @@
+"""`rendezvous upload` and `rendezvous download` end to end: a plan.json, a vehicles file, seven of our
+vehicle endpoints on loopback; success, start together, failures named per vehicle, bad input
+(exit 2, one line), signing from the environment, MAVSDK backend, and downloads in every format."""
+
+from __future__ import annotations
+
+import socket
+
+import pytest
+
+from mav.compare import compare_missions
+from mav.endpoint import MAV_AUTOPILOT_ARDUPILOTMEGA
+from mav.export import read_mission_file
+from mav.mission import build_mission
+from mav.signing import key_from_text
+from mav.standalone import StandaloneFleet
+from mav.vehicles import vehicles_toml
+from planner.assignment import assign
+from planner.guess import guess_plan
+from planner.plan_io import save_plan
+from planner.scenario import load_scenario
+
+HEX = "a1" * 32
+
+
+@pytest.fixture(scope="module")
+def plan_and_path(tmp_path_factory):
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    scenario = load_scenario(root / "configs" / "paper-v.toml")
+    plan = guess_plan(scenario, assign(scenario))
+    d = tmp_path_factory.mktemp("plan")
+    save_plan(plan, d / "plan.json")
+    return plan, d / "plan.json"
+
+
+def write_vehicles(tmp_path, fleet, replace=None):
+    pairs = zip(fleet.uav_ids, fleet.endpoints, strict=True)
+    entries = [(uav, ep.connection, ep.system_id) for uav, ep in pairs]
+    for uav, conn in (replace or {}).items():
+        entries = [(u, conn if u == uav else c, s) for u, c, s in entries]
+    p = tmp_path / "vehicles.toml"
+    p.write_text(vehicles_toml(entries))
+    return p
+
+
+def dead_port():
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def test_upload_all_seven_and_start_together(tmp_path, plan_and_path, run_cli):
+    plan, path = plan_and_path
+    with StandaloneFleet.create(7, moving=False, max_seconds=90) as fleet:
+        vehicles = write_vehicles(tmp_path, fleet)
+        code, out, err = run_cli("upload", path, "--vehicles", vehicles, "--force", "--autopilot", "generic",
+                                 "--start", "--quiet")
+        assert code == 0, err
+        assert "7 missions uploaded, verified and started" in out
+        assert "start: released together" in out
+        for uav, ep in zip(fleet.uav_ids, fleet.endpoints, strict=True):
+            assert compare_missions(build_mission(plan, uav, autopilot="generic"), ep.missions.items()) == []
+            assert ep.vehicle.mode == "AUTO" and ep.vehicle.first_event("start") is not None
+        starts = [ep.vehicle.first_event("start").t for ep in fleet.endpoints]
+        assert max(starts) - min(starts) < 0.25  # one moment (the vehicles' clock, loaded test machine)
+        assert len(out.strip().splitlines()) == 1 + 7 + 2
+
+
+def test_autopilot_detected_from_the_heartbeat_and_fence(tmp_path, plan_and_path, run_cli):
+    plan, path = plan_and_path
+    ardupilot = MAV_AUTOPILOT_ARDUPILOTMEGA
+    with StandaloneFleet.create(7, autopilot=ardupilot, moving=False, max_seconds=90) as fleet:
+        vehicles = write_vehicles(tmp_path, fleet)
+        code, out, err = run_cli("upload", path, "--vehicles", vehicles, "--force", "--fence", "--quiet")
+        assert code == 0, err
+        ep = fleet.endpoint(3)
+        held = ep.missions.items()
+        assert compare_missions(build_mission(plan, 3, autopilot="ardupilot"), held, "ardupilot") == []
+        assert held[0].command == 16 and held[0].frame == 5  # ArduPilot's home item
+        assert len(ep.missions.items(1)) == len(plan.scenario.obstacles)
+        assert "ardupilot" in out
+
+        qgc = tmp_path / "uav3.plan"
+        code, out, err = run_cli("download", "--vehicles", vehicles, "--uav", 3, "--format", "qgc",
+                                 "--out", qgc, "--fence")
+        assert code == 0, err
+        mf = read_mission_file(qgc)
+        # the .plan keeps ArduPilot's item 0 as plannedHomePosition: the vehicle's home
+        assert compare_missions(held, mf.items, "ardupilot") == []
+        assert len(mf.fence) == len(plan.scenario.obstacles)
+        assert mf.home == pytest.approx(ep.vehicle.home, abs=1e-6)
+
+
+def test_downloads_in_every_format(tmp_path, plan_and_path, run_cli):
+    plan, path = plan_and_path
+    with StandaloneFleet.create(7, moving=False, max_seconds=90) as fleet:
+        vehicles = write_vehicles(tmp_path, fleet)
+        code, _, err = run_cli("upload", path, "--vehicles", vehicles, "--force", "--autopilot", "px4",
+                               "--quiet")
+        assert code == 0, err
+        held = fleet.endpoint(5).missions.items()
+        for fmt, name in (("json", "uav5.mission.json"), ("wpl", "uav5.waypoints"), ("qgc", "uav5.plan")):
+            out_file = tmp_path / name
+            code, out, err = run_cli("download", "--connection", fleet.endpoint(5).connection,
+                                     "--system-id", 5, "--format", fmt, "--out", out_file)
+            assert code == 0, err
+            assert f"{len(held)} mission items" in out
+            assert compare_missions(held, read_mission_file(out_file).items) == []
+        code, _, err = run_cli("download", "--connection", f"udpout:127.0.0.1:{dead_port()}",
+                               "--system-id", 5, "--format", "json", "--out", tmp_path / "none.json",
+                               "--timeout", "0.5")
+        assert code == 1 and "no HEARTBEAT from system 5" in err
+        assert not (tmp_path / "none.json").exists()
+
+
+def test_a_missing_vehicle_is_named_and_nobody_starts(tmp_path, plan_and_path, run_cli):
+    plan, path = plan_and_path
+    with StandaloneFleet.create(7, moving=False, max_seconds=90) as fleet:
+        vehicles = write_vehicles(tmp_path, fleet, replace={3: f"udpout:127.0.0.1:{dead_port()}"})
+        code, out, err = run_cli("upload", path, "--vehicles", vehicles, "--force", "--autopilot", "generic",
+                                 "--start", "--timeout", "1", "--quiet")
+        assert code == 1
+        assert "UAV 3 failed (connect)" in err and "no HEARTBEAT from system 3" in err
+        assert "none started; 1 of 7 vehicles failed: UAV 3\n" in err
+        assert "not started because of the failures above (missions uploaded and verified): " \
+               "UAV 1, 2, 4, 5, 6, 7" in err
+        assert out.count("verified, not started") == 6
+        for ep in fleet.endpoints:
+            assert ep.vehicle.mode != "AUTO" and ep.vehicle.first_event("start") is None
+        assert len(fleet.endpoint(1).missions.items()) == 84  # uploaded and verified all the same
+
+
+def test_bad_input_is_one_line_and_exit_2(tmp_path, plan_and_path, run_cli):
+    plan, path = plan_and_path
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[[vehicles]]\nuav = 1\nconnection = "udpout:127.0.0.1:14560"\nsystem_id = 1\nsysid = 1\n')
+    code, out, err = run_cli("upload", path, "--vehicles", bad, "--force")
+    assert code == 2 and err.count("\n") == 1 and f"{bad}: vehicles[0].sysid: unknown key" in err
+    code, _, err = run_cli("upload", path, "--vehicles", bad)
+    assert code == 2 and "not converged" in err and "--force" in err
+    few = tmp_path / "few.toml"
+    few.write_text(vehicles_toml([(1, "udpout:127.0.0.1:14560", 1)]))
+    code, _, err = run_cli("upload", path, "--vehicles", few, "--force")
+    assert code == 2 and f"{few}: vehicles: no vehicle for UAV 2 of the plan" in err
+    code, _, err = run_cli("upload", path, "--vehicles", few, "--force", "--signing-key-env", "RV_UNSET_VAR")
+    assert code == 2 and "RV_UNSET_VAR: not set" in err
+    code, _, err = run_cli("download", "--uav", 1, "--format", "qgc", "--out", tmp_path / "x.plan")
+    assert code == 2 and "--vehicles" in err
+    code, _, err = run_cli("download", "--connection", "udp-out:1", "--system-id", 1, "--format", "qgc",
+                           "--out", tmp_path / "x.plan")
+    assert code == 2 and "--connection: 'udp-out:1' is not a connection string" in err
+
+
+def test_signed_upload_from_an_environment_key(tmp_path, plan_and_path, run_cli, monkeypatch):
+    plan, path = plan_and_path
+    key = key_from_text(HEX)
+    with StandaloneFleet.create(7, moving=False, signing_key=key, require_signing=True,
+                                max_seconds=90) as fleet:
+        vehicles = write_vehicles(tmp_path, fleet)
+        monkeypatch.setenv("RV_SIGNING_KEY", HEX)
+        code, out, err = run_cli("upload", path, "--vehicles", vehicles, "--force", "--autopilot", "generic",
+                                 "--signing-key-env", "RV_SIGNING_KEY", "--quiet")
+        assert code == 0, err
+        assert HEX not in out + err
+        assert all(len(ep.missions.items()) == 84 for ep in fleet.endpoints)
+        code, _, err = run_cli("upload", path, "--vehicles", vehicles, "--force", "--backend", "mavsdk",
+                               "--signing-key-env", "RV_SIGNING_KEY")
+        assert code == 2 and "MAVSDK has no MAVLink2 signing" in err
+
+
+def test_mavsdk_backend_from_the_cli(tmp_path, plan_and_path, run_cli):
+    plan, path = plan_and_path
+    with StandaloneFleet.create(7, moving=False, max_seconds=90) as fleet:
+        vehicles = write_vehicles(tmp_path, fleet)
+        code, out, err = run_cli("upload", path, "--vehicles", vehicles, "--force", "--autopilot", "generic",
+                                 "--backend", "mavsdk", "--quiet")
+        assert code == 0, err
+        for uav, ep in zip(fleet.uav_ids, fleet.endpoints, strict=True):
+            assert compare_missions(build_mission(plan, uav, autopilot="generic"), ep.missions.items()) == []
