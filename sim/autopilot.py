@@ -192,7 +192,11 @@ class Autopilot:
         vdot_c = _clip(vdot_c, 0.5 * (vmin - va), 0.5 * (cfg.speed_max - va))
         hdot = _clip(hdot, -cfg.sink_max, cfg.climb_max)
         sin_alt = hdot / va
-        thr_trim, elev_trim, alpha_trim, k_up, k_down = self.trim.at(va)
+        thr_trim, _, _, k_up, k_down = self.trim.at(va)
+        # a turn at load factor n needs the lift coefficient of level flight at va / sqrt(n):
+        # angle of attack and elevator from the trim table there
+        cos_bank = math.cos(s.phi)
+        _, elev_trim, alpha_trim, _, _ = self.trim.at(va * math.sqrt(cos_bank if cos_bank > 0.3 else 0.3))
         # total energy rate (dV/dt + g sin gamma) -> throttle
         e_c = vdot_c + G_ACCEL * sin_alt
         e_m = self._vdot + G_ACCEL * _clip(vu / va, -1.0, 1.0)
@@ -223,7 +227,7 @@ class Autopilot:
         gamma = math.asin(_clip(vu / va, -1.0, 1.0))
         eg = gamma_c - gamma
         self._i_gamma = _clip(self._i_gamma + cfg.k_gamma_i * eg * dt, -0.15, 0.15)
-        theta_c = gamma_c + alpha_trim / cos_phi + cfg.k_gamma_p * eg + self._i_gamma
+        theta_c = gamma_c + alpha_trim + cfg.k_gamma_p * eg + self._i_gamma
         theta_c = _clip(theta_c, cfg.pitch_min, cfg.pitch_max)
         q_c = G_ACCEL / va * math.tan(s.phi) * math.sin(s.phi)
         scale = (30.0 / va) ** 2

@@ -9,7 +9,8 @@ MAVLink endpoint: vehicle k on UDP 127.0.0.1:(base port + k - 1), system id = UA
 each vehicle's connection string, writes the matching vehicles file (mav.vehicles format, for
 `rendezvous upload`) and runs in real time times --speed (0: as fast as possible) until Ctrl-C
 or --duration simulated seconds. With --hold the clock stays at t = 0 until every vehicle has
-been started. Bad input (scenario, a port in use) is one line and exit status 2.
+been started. --log writes the flight log (flight.csv columns) and a picture of it when it stops.
+Bad input (scenario, a port in use) is one line and exit status 2.
 """
 
 from __future__ import annotations
@@ -61,7 +62,7 @@ def register(sub: Any, bench: Any) -> None:
     p.add_argument("--autopilot", choices=AUTOPILOT_CHOICES, default="ardupilot",
                    help="what the vehicles announce (default ardupilot: ArduPlane modes)")
     p.add_argument("--log", type=Path, default=None, metavar="FILE.csv",
-                   help="write the flight log (flight.csv columns) when it stops")
+                   help="write the flight log (flight.csv columns) and a picture (FILE.png) when it stops")
     p.set_defaults(func=cmd_sitl)
 
     b = bench.add_parser("sitl", help="real-time factor of 7 aircraft flying 80 s with MAVLink serviced")
@@ -131,8 +132,13 @@ def cmd_sitl(args: argparse.Namespace) -> int:
         fleet.close()
     print(f"stopped ({stopped_by}) at t = {fleet.t:.1f} s")
     if args.log is not None:
-        fleet.flight_log().write_csv(args.log)
-        print(f"wrote {args.log}")
+        from sim.plots import plot_flight
+
+        log = fleet.flight_log()
+        log.write_csv(args.log)
+        picture = args.log.with_suffix(".png")
+        plot_flight(log, scenario, picture)
+        print(f"wrote {args.log} and {picture}")
     return 0
 
 

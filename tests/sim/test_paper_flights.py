@@ -3,11 +3,11 @@ real upload path (mav.upload.upload_all: pymavlink, verified by download, starte
 a fleet process with a hold start). Slow: run with `pytest -m slow`.
 
 Figures seen (calm air unless said):
-- flyable synthetic plans from the paper's initial states: arrival within -0.08..+0.04 s of
-  80 s (spread 0.12 s), 0.4-2.9 m from the planned point at t = 80 s;
-- the same with 5 m/s of wind from the south the plan did not know: spread 0.20 s, <= 7.9 m;
+- flyable synthetic plans from the paper's initial states: arrival within -0.06..+0.04 s of
+  80 s (spread 0.10 s), 0.4-2.6 m from the planned point at t = 80 s;
+- the same with 5 m/s of wind from the south the plan did not know: spread 0.18 s, <= 7.4 m;
 - the initial-guess plan (not flyable for every UAV): the six UAVs whose guess stays inside the
-  speed band arrive within +-0.08 s and 0.9-2.3 m; UAV 6, whose guess asks 17.8 m/s (the floor
+  speed band arrive within +-0.08 s and 0.7-2.4 m; UAV 6, whose guess asks 17.8 m/s (the floor
   is 20), arrives 9.9 s early and 204 m off.
 """
 

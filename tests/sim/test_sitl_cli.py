@@ -89,6 +89,7 @@ def test_sitl_runs_a_duration_as_fast_as_possible_and_writes_the_log(run_cli, co
     assert rows[0].startswith("t_s,uav,lat,lon,alt_m,x_m,y_m,h_m,speed_mps,course_rad,gamma_rad,"
                               "roll_rad,pitch_rad,mission_seq")
     assert len(rows) == 1 + 2 * 31  # 10 Hz for 3 s, both UAVs
+    assert (tmp_path / "flight.png").stat().st_size > 10000
 
 
 def test_sitl_bad_input_is_one_line_and_exit_2(run_cli, configs, tmp_path):
