@@ -72,6 +72,8 @@ class AutopilotConfig:
     k_pitch_d: float = 0.6
     k_yaw_beta: float = 1.5
     k_yaw_r: float = 0.6
+    k_turn_throttle: float = 0.15  # throttle per unit of (load factor - 1)
+    gain_speed: float = 30.0  # m/s at which the inner-loop gains hold
     # estimation
     wind_time_constant: float = 3.0  # s
     accel_time_constant: float = 0.25  # s, low-pass on dV/dt
@@ -207,18 +209,15 @@ class Autopilot:
                       cfg.climb_max / va)
         gamma_c = math.asin(_clip(sin_g, -0.5, 0.5))
         self.bank_cmd, self.gamma_cmd, self.speed_rate_cmd = bank, gamma_c, vdot_c
-        cos_phi = max(math.cos(s.phi), 0.3)
         ff = e_c * (k_up if e_c > 0.0 else k_down)
-        turn = (1.0 / cos_phi - 1.0) * 0.15  # induced drag in turns
+        turn = (1.0 / max(cos_bank, 0.3) - 1.0) * cfg.k_turn_throttle  # induced drag in turns
         err = e_c - e_m
         thr = thr_trim + ff + turn + cfg.k_energy_p * err + self._i_energy
-        pinned = 0
+        pinned = False  # at a limit while asked for more in that direction
         if thr > 1.0:
-            pinned = 1 if err > 0.0 else 0
-            thr = 1.0
+            pinned, thr = err > 0.0, 1.0
         elif thr < 0.0:
-            pinned = -1 if err < 0.0 else 0
-            thr = 0.0
+            pinned, thr = err < 0.0, 0.0
         self._sat += dt / (cfg.saturation_time_constant + dt) * ((1.0 if pinned else 0.0) - self._sat)
         if not pinned:
             self._i_energy = _clip(self._i_energy + cfg.k_energy_i * err * dt, -0.3, 0.3)
@@ -230,7 +229,7 @@ class Autopilot:
         theta_c = gamma_c + alpha_trim + cfg.k_gamma_p * eg + self._i_gamma
         theta_c = _clip(theta_c, cfg.pitch_min, cfg.pitch_max)
         q_c = G_ACCEL / va * math.tan(s.phi) * math.sin(s.phi)
-        scale = (30.0 / va) ** 2
+        scale = (cfg.gain_speed / va) ** 2  # gains are for gain_speed: scale with dynamic pressure
         elev = elev_trim - scale * (cfg.k_pitch_p * (theta_c - s.theta) - cfg.k_pitch_d * (s.q - q_c))
         elev = _clip(elev, -1.0, 1.0)
 

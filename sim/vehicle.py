@@ -27,7 +27,7 @@ it) or, without one, on a circle tangent to its course. The simulated clock is t
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from mav.endpoint import (
     MAV_RESULT_ACCEPTED,
@@ -144,6 +144,8 @@ class SitlVehicle(VehicleHooks):
     # -- mission progress --------------------------------------------------------------------
 
     def _progress(self) -> None:
+        if self.reference is None:
+            return
         while self.next_nav < len(self.nav):
             p = self.nav[self.next_nav]
             if not p.timed:  # the final loiter: entered once the timed path is done
@@ -218,7 +220,7 @@ class SitlVehicle(VehicleHooks):
         for w in schedule.waypoints:
             x, y, h = self.frame.to_local(w.lat, w.lon, w.alt_amsl)
             loiter = w.command in LOITERS
-            if not loiter and w.seq not in ref_seqs:
+            if reference is not None and not loiter and w.seq not in ref_seqs:
                 continue  # a waypoint the reference dropped (same time or place as the previous)
             p = NavPoint(w.seq, w.command, x, y, h, w.t, max(w.acceptance_radius, 1.0),
                          w.loiter_radius, timed=not loiter)
@@ -264,15 +266,18 @@ class SitlVehicle(VehicleHooks):
         self.mission_state = MISSION_STATE_ACTIVE
         self.started = True
         self.start_time = self.t
+        self._last_dist = math.inf
         p = self.nav[index]
         self.log.events.append((self.t, "start", p.seq))
-        if reference is not None and p.timed:
+        if reference is None:  # a single waypoint: circle it (no timed path to report along)
+            last = self.nav[-1]
+            self._enter_final_loiter(last if not last.timed else replace(last, loiter_radius=0.0))
+            return MAV_RESULT_ACCEPTED
+        if p.timed:
             self.autopilot.track(reference, self.t - p.t, tau=p.t)
             if index == 0 and start_velocity is not None:
                 self._reach(p)  # it is at the first waypoint now
-            self._progress()
-        else:
-            self._progress()
+        self._progress()
         return MAV_RESULT_ACCEPTED
 
     # -- VehicleHooks --------------------------------------------------------------------------

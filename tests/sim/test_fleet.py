@@ -159,3 +159,12 @@ def test_fleet_process_ends_after_its_wall_time_limit(two):
             fp.wait(10.0)  # never started, so never done: the child gives up after 1 s
     finally:
         fp.stop()
+
+
+def test_real_time_pacing_never_runs_ahead_of_the_wall_clock(two):
+    with Fleet(two.first(1), FleetOptions(base_port=0, speed=10.0, duration=2.0)) as fleet:
+        t0 = time.monotonic()
+        assert fleet.run() == "until"
+        wall = time.monotonic() - t0
+    assert fleet.t == pytest.approx(2.0)
+    assert wall >= 2.0 / 10.0 - 0.01  # 10 x real time at most

@@ -91,3 +91,12 @@ def test_a_new_mission_in_flight_makes_it_loiter_until_started(fleet):
     v.on_mission_changed(0, items, 0.0)
     assert v.mode == "LOITER" and v.mission_state == MISSION_STATE_NOT_STARTED and not v.started
     assert v.autopilot.mode == "loiter"
+
+
+def test_a_single_waypoint_mission_is_circled(fleet):
+    v = fleet.vehicles[0]
+    first = next(it for it in fleet.missions[v.uav_id].items if it.command == 16)
+    v.on_mission_changed(0, [first], 0.0)
+    assert v.on_mission_start(0, 0, 0.0) == MAV_RESULT_ACCEPTED
+    assert v.reference is None and v.autopilot.mode == "loiter"
+    assert v.autopilot.loiter_center == pytest.approx((v.nav[0].x, v.nav[0].y))
