@@ -147,13 +147,16 @@ class Aircraft:
     # -- set-up -------------------------------------------------------------------------------
 
     def start(self, lat: float, lon: float, alt: float, airspeed: float, course: float,
-              gamma: float = 0.0, wind: tuple[float, float] = (0.0, 0.0)) -> TrimmedControls:
+              gamma: float = 0.0, wind: tuple[float, float] = (0.0, 0.0),
+              terrain: float = 0.0) -> TrimmedControls:
         """Place and trim the aircraft: air velocity `airspeed` along `course` (rad, clockwise
-        from north) climbing at `gamma` (rad), in a steady wind (north, east m/s).
+        from north) climbing at `gamma` (rad), in a steady wind (north, east m/s), over flat
+        terrain at `terrain` m above sea level (turbulence depends on the height above it).
 
         Raises `jsbsim.TrimFailureError` when the airframe cannot fly that state.
         """
         f = self.fdm
+        f["ic/terrain-elevation-ft"] = terrain / FT
         f["ic/lat-geod-deg"] = lat
         f["ic/long-gc-deg"] = lon
         f["ic/h-sl-ft"] = alt / FT
@@ -189,6 +192,7 @@ class Aircraft:
             f[rate] = 0.0
         f["ic/vw-mag-fps"] = math.hypot(wind[0], wind[1]) / FT
         f["ic/vw-dir-deg"] = math.degrees(math.atan2(wind[1], wind[0]))  # where the air goes
+        f["ic/terrain-elevation-ft"] = terrain / FT
         f.run_ic()
         self.set_wind(wind)
         self.command(self.trimmed.aileron, self.trimmed.elevator, self.trimmed.rudder,

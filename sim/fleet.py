@@ -93,7 +93,8 @@ def build_vehicle(scenario: Scenario, index: int, wind: tuple[float, float] | No
     lat, lon, alt = frame.to_geodetic(*uav.position)
     w = sim.wind if wind is None else wind
     try:
-        trimmed = ac.start(lat, lon, alt, uav.speed, uav.course, uav.flight_path_angle, w)
+        trimmed = ac.start(lat, lon, alt, uav.speed, uav.course, uav.flight_path_angle, w,
+                           terrain=scenario.origin.alt)  # the ground is at home's altitude
     except jsbsim.TrimFailureError:
         raise SimError(scenario.source, f"uavs[{index}]",
                        f"{sim.airframe} cannot fly UAV {uav.id}'s initial state ({uav.speed:g} m/s, "
