@@ -18,6 +18,7 @@ import numpy as np
 
 from planner.dynamics import integrate_foh
 from planner.scenario import G, Scenario
+from planner.separation import required_separation
 from planner.transcription import Transcription
 
 FINE_DT = 0.05  # s
@@ -41,6 +42,8 @@ class FineCheck:
     bound_excess: dict[str, float] = field(default_factory=dict)  # state bounds on the grid
     energy_excess: float = 0.0  # max violation of the energy-rate bounds on the grid (m/s^2)
     pair_min: np.ndarray | None = None  # (P, M) distances, for repairs and plots
+    pair_need: np.ndarray | None = None  # (P,) planned separation of each pair
+    separation_short: float = 0.0  # worst shortfall against the planned separation (m)
 
     def passes(self, scenario: Scenario, formation_tol: float = 3.0, tol: float = 0.05) -> bool:
         return not self.failures(scenario, formation_tol, tol)
@@ -48,15 +51,15 @@ class FineCheck:
     def failures(self, scenario: Scenario, formation_tol: float = 3.0, tol: float = 0.05
                  ) -> list[str]:
         out = []
-        R = scenario.planning_separation
         if self.formation_error > formation_tol:
             out.append(f"formation error {self.formation_error:.2f} m > {formation_tol:g} m")
         if self.zone_excess > tol:
             out.append(f"formation {self.zone_excess:.2f} m outside the zone")
-        if self.min_separation < R - tol:
+        if self.separation_short > tol:
             i, j, t = self.separation_at
-            out.append(f"separation {self.min_separation:.2f} m < {R:g} m (UAVs "
-                       f"{scenario.uavs[i].id} and {scenario.uavs[j].id} at t = {t:.2f} s)")
+            out.append(f"separation {self.separation_short:.2f} m short of the planned one (min "
+                       f"{self.min_separation:.2f} m; UAVs {scenario.uavs[i].id} and "
+                       f"{scenario.uavs[j].id} closest at t = {t:.2f} s)")
         if self.min_clearance < -tol:
             i, o, t = self.clearance_at
             out.append(f"UAV {scenario.uavs[i].id} {-self.min_clearance:.2f} m inside obstacle "
@@ -72,7 +75,9 @@ class FineCheck:
         return {"dt": float(self.t[1] - self.t[0]) if len(self.t) > 1 else 0.0,
                 "node_error_m": self.node_error, "formation_error_m": self.formation_error,
                 "zone_excess_m": self.zone_excess, "min_separation_m": self.min_separation,
-                "separation_at": list(self.separation_at), "min_clearance_m": self.min_clearance,
+                "separation_at": list(self.separation_at),
+                "separation_shortfall_m": self.separation_short,
+                "min_clearance_m": self.min_clearance,
                 "clearance_at": list(self.clearance_at), "bound_excess": self.bound_excess,
                 "energy_excess": self.energy_excess}
 
@@ -97,12 +102,14 @@ def fine_check(scenario: Scenario, points: tuple[int, ...], states: np.ndarray,
     zone_excess = float(np.max(np.linalg.norm(allpts - np.array(s.zone.center), axis=-1))
                         - s.zone.radius)
     # separation everywhere
-    min_sep, sep_at, pair_d = np.inf, (0, 0, 0.0), None
+    min_sep, sep_at, pair_d, need, short = np.inf, (0, 0, 0.0), None, None, 0.0
     if n >= 2:
         ii, jj = np.triu_indices(n, 1)
         pair_d = np.linalg.norm(x[ii, :, :3] - x[jj, :, :3], axis=-1)
         p, m = np.unravel_index(np.argmin(pair_d), pair_d.shape)
         min_sep, sep_at = float(pair_d[p, m]), (int(ii[p]), int(jj[p]), float(t[m]))
+        need = required_separation(s, points)[ii, jj]
+        short = float(max(0.0, np.max(need[:, None] - pair_d)))
     # obstacles everywhere
     min_clr, clr_at = np.inf, (0, 0, 0.0)
     if s.obstacles:
@@ -130,7 +137,7 @@ def fine_check(scenario: Scenario, points: tuple[int, ...], states: np.ndarray,
                      formation_reference=(float(ref[0]), float(ref[1])), zone_excess=zone_excess,
                      min_separation=min_sep, separation_at=sep_at, min_clearance=min_clr,
                      clearance_at=clr_at, bound_excess=bound_excess, energy_excess=energy_excess,
-                     pair_min=pair_d)
+                     pair_min=pair_d, pair_need=need, separation_short=short)
 
 
 def _controls_on_grid(controls: np.ndarray, t_nodes: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -174,9 +181,9 @@ def repair_margins(tr: Transcription, check: FineCheck, extra: float = 0.5, tol:
         clr = (np.linalg.norm(check.states[:, :, None, :2] - tr.obs_center[None, None], axis=-1)
                - tr.obs_radius)  # (N, M, O)
         dips = _interval_dips(np.moveaxis(-clr, 1, -1), k_of, tr.K)  # (N, O, K)
-        margin = np.moveaxis(tr.obstacle_margin, 1, -1)  # view (N, O, K+1)
+        margin = np.moveaxis(tr.clearance.obstacle_repair, 1, -1)  # view (N, O, K+1)
         changed |= raise_nodes(margin, dips)
     if check.pair_min is not None:
-        dips = _interval_dips(s.planning_separation - check.pair_min, k_of, tr.K)  # (P, K)
-        changed |= raise_nodes(tr.pair_margin, dips)
+        dips = _interval_dips(tr.pair_need[:, None] - check.pair_min, k_of, tr.K)  # (P, K)
+        changed |= raise_nodes(tr.clearance.pair_repair, dips)
     return changed

@@ -141,7 +141,7 @@ def diagnose(low: LowLevelResult) -> list[str]:
                 p, k = idx
                 i, j = tr.pairs[p]
                 out.append(f"separation: UAVs {s.uavs[i].id} and {s.uavs[j].id} "
-                           f"{arr[idx]:.1f} m short of {s.planning_separation:g} m at "
+                           f"{arr[idx]:.1f} m short of {tr.pair_need[p]:.1f} m at "
                            f"t = {tr.t[k + 1]:.0f} s")
     for key in ("state", "control", "energy"):
         arr = v.get(key)

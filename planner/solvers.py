@@ -43,7 +43,7 @@ class Backend:
 class ClarabelBackend(Backend):
     name = "clarabel"
 
-    def __init__(self, tol: float = 1e-6, max_iter: int = 100) -> None:
+    def __init__(self, tol: float = 1e-6, max_iter: int = 100, refine: bool = False) -> None:
         import clarabel
 
         self._clarabel = clarabel
@@ -57,6 +57,7 @@ class ClarabelBackend(Backend):
         self.settings.max_iter = max_iter
         self.settings.max_threads = 1  # threads spin and lose on a busy 2-core machine
         self.settings.direct_solve_method = "qdldl"  # "auto" picks a slower supernodal solver here
+        self.settings.iterative_refinement_enable = refine  # off: more, but much cheaper, steps
         self._solver = None
         self._pattern: tuple | None = None
 

@@ -31,6 +31,7 @@ import scipy.sparse as sp
 
 from planner import dynamics
 from planner.scenario import G, Scenario
+from planner.separation import required_separation
 
 OBJECTIVES = ("l2", "energy")
 # Scale of each state component (x, y, h, V, chi, gamma): the solver sees O(1) numbers.
@@ -50,6 +51,7 @@ class TranscriptionOptions:
     avoid_weight: float = 1e3  # penalty per unit of avoidance slack (AVOID_SLACK_SCALE metres)
     energy_weight: float = 1e3  # penalty per unit of energy slack
     active_set: bool = True  # avoidance rows only where the trust region can make them active
+    margin_freeze_trust: float = 25.0  # m: below this position trust the chord margins stay fixed
 
 
 @dataclass(frozen=True)
@@ -62,6 +64,32 @@ class Avoid:
 
 ALL_AVOIDANCE = Avoid(True, True)
 NO_AVOIDANCE = Avoid(False, False)
+
+
+@dataclass
+class Clearance:
+    """Clearance asked of each node beyond the obstacle radius / the pair's separation: the
+    chord margins (the path's dip between nodes, from the nominal) plus what the fine-grid
+    repair added. Shared by the hard and soft forms of one transcription."""
+
+    obstacle_repair: np.ndarray  # (N, K+1, O)
+    pair_repair: np.ndarray  # (P, K+1)
+    obstacle_chord: np.ndarray
+    pair_chord: np.ndarray
+    chord_set: bool = False
+
+    @classmethod
+    def zeros(cls, n: int, k1: int, n_obs: int, n_pairs: int) -> Clearance:
+        return cls(np.zeros((n, k1, n_obs)), np.zeros((n_pairs, k1)), np.zeros((n, k1, n_obs)),
+                   np.zeros((n_pairs, k1)))
+
+    @property
+    def obstacle(self) -> np.ndarray:
+        return self.obstacle_repair + self.obstacle_chord
+
+    @property
+    def pair(self) -> np.ndarray:
+        return self.pair_repair + self.pair_chord
 
 
 @dataclass
@@ -136,6 +164,8 @@ class Transcription:
         self.s0 = np.array([u.state for u in s.uavs])
         self.pairs = np.array([(i, j) for i in range(self.N) for j in range(i + 1, self.N)],
                               dtype=np.int64).reshape(-1, 2)
+        sep = required_separation(s, self.points)
+        self.pair_need = sep[self.pairs[:, 0], self.pairs[:, 1]]  # (P,) planned separation
         self.obs_center = np.array([o.center for o in s.obstacles], dtype=float).reshape(-1, 2)
         self.obs_radius = np.array([o.radius for o in s.obstacles], dtype=float)
         self.n_obs = len(self.obs_radius)
@@ -143,10 +173,7 @@ class Transcription:
         self.du = np.maximum(np.abs(s.limits.u_min), np.abs(s.limits.u_max))
         self.ds = STATE_SCALE
         # extra clearance required at each node, raised by the fine-grid repair where needed
-        self.obstacle_margin = np.zeros((self.N, self.K1, self.n_obs))
-        self.pair_margin = np.zeros((len(self.pairs), self.K1))
-        self.obs_chord = np.zeros((self.N, self.K1, self.n_obs))
-        self.pair_chord = np.zeros((len(self.pairs), self.K1))
+        self.clearance = Clearance.zeros(self.N, self.K1, self.n_obs, len(self.pairs))
         self.course_turns = (np.zeros(self.N) if course_turns is None
                              else np.asarray(course_turns, dtype=float))
         lim = s.limits
@@ -340,25 +367,32 @@ class Transcription:
         return S[:, 1:] - x1
 
     def chord_margins(self, nom: Nominal) -> tuple[np.ndarray, np.ndarray]:
-        """Extra clearance (N, K+1, O) and (P, K+1) for the dip of the path between nodes.
+        """Extra clearance (N, K+1, O) and (P, K+1) for how the path may dip between nodes.
 
         Two nodes at distance r from a centre are joined by a path that, if straight, dips
-        c^2 / (8 r) closer (c the distance flown in one interval); for a pair, c is the relative
-        displacement. Computed from the nominal's speeds, ahead of the fine-grid check.
+        c^2 / (8 r) closer (c the distance flown in one interval; for a pair, the relative
+        displacement), and an acceleration a bends it by up to a h^2 / 8 more. Computed from the
+        nominal's speeds and controls at both ends of each interval, ahead of the fine check.
         """
-        S = nom.states
+        S, U = nom.states, nom.controls
         vel = _ground_velocity(S, self.wind)  # (N, K+1, 3)
-        step = np.linalg.norm(vel, axis=-1) * self.h
-        chord = np.maximum(step, np.concatenate([step[:, 1:], step[:, -1:]], axis=1))
+
+        def both_sides(a: np.ndarray) -> np.ndarray:  # the larger of the two adjacent intervals
+            nxt = np.concatenate([a[..., 1:], a[..., -1:]], axis=-1)
+            prv = np.concatenate([a[..., :1], a[..., :-1]], axis=-1)
+            return np.maximum(a, np.maximum(nxt, prv))
+
+        bend = both_sides(np.linalg.norm(U, axis=-1)) * self.h ** 2 / 8.0  # (N, K+1)
         obs = np.zeros((self.N, self.K1, self.n_obs))
         if self.n_obs:
-            obs = chord[..., None] ** 2 / (8.0 * self.obs_radius)
+            chord = both_sides(np.linalg.norm(vel[..., :2], axis=-1) * self.h)
+            obs = chord[..., None] ** 2 / (8.0 * self.obs_radius) + bend[..., None]
         pairs = np.zeros((len(self.pairs), self.K1))
         if len(self.pairs):
             i, j = self.pairs[:, 0], self.pairs[:, 1]
-            rel = np.linalg.norm(vel[i] - vel[j], axis=-1) * self.h
-            rel = np.maximum(rel, np.concatenate([rel[:, 1:], rel[:, -1:]], axis=1))
-            pairs = rel ** 2 / (8.0 * self.scenario.planning_separation) + 0.25
+            rel = both_sides(np.linalg.norm(vel[i] - vel[j], axis=-1) * self.h)
+            pairs = rel ** 2 / (8.0 * self.pair_need[:, None]) + bend[i] + bend[j]
+            pairs[:, -1] = 0.0  # at the rendezvous the formation itself sets the distance
         return obs, pairs
 
     def active_avoidance(self, nom: Nominal, trust: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -368,14 +402,14 @@ class Transcription:
         obs = np.zeros((0, 3), dtype=np.int64)
         if self.n_obs:
             dist = np.linalg.norm(S[:, 1:, None, :2] - self.obs_center[None, None], axis=-1)
-            need = self.obs_radius + self.obstacle_margin[:, 1:]
+            need = self.obs_radius + self.clearance.obstacle[:, 1:]
             obs = np.argwhere(dist - need < reach + 10.0)
             obs[:, 1] += 1  # node index
         pairs = np.zeros((0, 2), dtype=np.int64)
         if len(self.pairs):
             i, j = self.pairs[:, 0], self.pairs[:, 1]
             dist = np.linalg.norm(S[i, 1:, :3] - S[j, 1:, :3], axis=-1)
-            need = self.scenario.planning_separation + self.pair_margin[:, 1:]
+            need = self.pair_need[:, None] + self.clearance.pair[:, 1:]
             pairs = np.argwhere(dist - need < 2.0 * reach + 10.0)
             pairs[:, 1] += 1
         return obs, pairs
@@ -412,7 +446,12 @@ class Transcription:
         obs_act = pair_act = np.zeros((0, 3 if self.n_obs else 2), dtype=np.int64)
         base = self.static_rows
         if avoid.obstacles or avoid.separation:
-            self.obs_chord, self.pair_chord = self.chord_margins(nom)
+            # the margins follow the nominal while steps are large, then stay fixed, so that
+            # the last iterations do not chase a target that moves with them
+            c = self.clearance
+            if trust[0] >= self.options.margin_freeze_trust or not c.chord_set:
+                c.obstacle_chord, c.pair_chord = self.chord_margins(nom)
+                c.chord_set = True
             obs_act, pair_act = self.active_avoidance(nom, trust)
             if not avoid.obstacles:
                 obs_act = obs_act[:0]
@@ -424,7 +463,7 @@ class Transcription:
                 delta = p - self.obs_center[o]
                 dist = np.linalg.norm(delta, axis=-1)
                 n = delta / np.maximum(dist, 1e-9)[:, None]
-                need = self.obs_radius[o] + self.obstacle_margin[i, k, o] + self.obs_chord[i, k, o]
+                need = self.obs_radius[o] + self.clearance.obstacle[i, k, o]
                 # n . p >= need - |delta| + n . p_bar   ->   -n . p (- e) <= -(...)
                 rhs = need - dist + np.einsum("mc,mc->m", n, p)
                 r = base + np.arange(len(obs_act))
@@ -443,8 +482,7 @@ class Transcription:
                 rel = S[i, k, :3] - S[j, k, :3]
                 dist = np.linalg.norm(rel, axis=-1)
                 n = rel / np.maximum(dist, 1e-9)[:, None]
-                need = (self.scenario.planning_separation + self.pair_margin[pi, k]
-                        + self.pair_chord[pi, k])
+                need = self.pair_need[pi] + self.clearance.pair[pi, k]
                 r = base + np.arange(len(pair_act))
                 for c in range(3):
                     arows += [r, r]
@@ -498,8 +536,7 @@ class Transcription:
 
         twin = Transcription(self.scenario, self.points, replace(self.options, soft=True),
                              self.course_turns)
-        twin.obstacle_margin = self.obstacle_margin
-        twin.pair_margin = self.pair_margin
+        twin.clearance = self.clearance
         return twin
 
     # -- packing --------------------------------------------------------------------------------
@@ -543,7 +580,7 @@ class Transcription:
         if not self.n_obs:
             return np.zeros((self.N, self.K, 0))
         dist = np.linalg.norm(S[:, 1:, None, :2] - self.obs_center[None, None], axis=-1)
-        need = self.obs_radius + self.obstacle_margin[:, 1:] + self.obs_chord[:, 1:]
+        need = self.obs_radius + self.clearance.obstacle[:, 1:]
         return np.maximum(0.0, need - dist)
 
     def separation_violation(self, S: np.ndarray) -> np.ndarray:
@@ -551,7 +588,7 @@ class Transcription:
             return np.zeros((0, self.K))
         i, j = self.pairs[:, 0], self.pairs[:, 1]
         dist = np.linalg.norm(S[i, 1:, :3] - S[j, 1:, :3], axis=-1)
-        need = self.scenario.planning_separation + self.pair_margin[:, 1:] + self.pair_chord[:, 1:]
+        need = self.pair_need[:, None] + self.clearance.pair[:, 1:]
         return np.maximum(0.0, need - dist)
 
     def energy_violation(self, S: np.ndarray, U: np.ndarray) -> np.ndarray:
