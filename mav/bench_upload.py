@@ -1,7 +1,8 @@
 """`rendezvous bench upload`: upload and verify the 7 paper V missions in parallel against 7 of our
 vehicle endpoints on loopback (target under 2 s), and again with every vehicle behind a lossy
 relay dropping 20 % of the datagrams each way, duplicating 5 % and reordering 10 % (target
-under 10 s).
+under 10 s). The targets are for our pymavlink client; `--backends mavsdk` adds MAVSDK's
+MissionRaw for comparison (reported, not judged: its transfers run its own timeouts).
 
 The time is the wall time of `mav.upload.upload_all` for all vehicles: discovery (HEARTBEAT),
 upload, download and comparison; "transfer" is the slowest vehicle's upload + verify alone. Each
@@ -128,7 +129,8 @@ def run(plan_path: Path | None, scenario_path: Path, autopilot: str, loss: float
             best = min(runs, key=lambda r: (not r["ok"], r["wall_s"]))
             target = TARGETS[condition]
             passed = len(good) == len(runs) and best["wall_s"] < target
-            failures += not passed
+            counts_for_target = backend == "pymavlink"  # the targets are the upload client's
+            failures += counts_for_target and not passed
             label = "loopback" if p == 0 else f"{p:.0%} loss"
             row = {"backend": backend, "condition": label, "loss": p, "target_s": target,
                    "best_s": best["wall_s"], "median_s": statistics.median(walls), "runs": runs,
@@ -136,6 +138,8 @@ def run(plan_path: Path | None, scenario_path: Path, autopilot: str, loss: float
             rows.append(row)
             errors = "; ".join(e for r in runs for e in r["errors"])[:200]
             verdict = f"{'PASS' if passed else 'FAIL'} ({len(good)}/{len(runs)} runs verified)"
+            if not counts_for_target:
+                verdict = f"info ({len(good)}/{len(runs)} runs verified; MAVSDK's own retries)"
             print(f"{backend:>9} {label:>13} {best['wall_s']:6.2f}s {row['median_s']:6.2f}s "
                   f"{best['transfer_s']:7.2f}s {best['connect_s']:8.2f}s {target:6.1f}s  "
                   f"{verdict}{' ' + errors if errors else ''}")

@@ -11,8 +11,9 @@ are told apart by system id (`Mavsdk.get_systems()`). `MavsdkSession` is one veh
 MAVSDK runs its own timeouts and retries (0.5 s, 5 retries) and reports a `MissionRawResult`, not
 the vehicle's MAV_MISSION_RESULT code: errors name that result. MAVSDK requires exactly one item
 with current = 1; if none has it, the first item gets it (the comparison ignores `current`).
-MAVSDK has no MAVLink2 signing. Its console log is routed to Python `logging` (warnings and
-errors; debug and info dropped) by `quiet_mavsdk()`.
+MAVSDK has no MAVLink2 signing. Its console log is routed to Python `logging` by
+`quiet_mavsdk()`: its errors as warnings, its warnings as info (they repeat what the raised error
+says), debug and info dropped.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ _quiet = False
 
 
 def quiet_mavsdk() -> None:
-    """Send MAVSDK's console messages to `logging` (WARN and ERROR only). Idempotent."""
+    """Send MAVSDK's console messages to `logging` (ERROR as warning, WARN as info). Idempotent."""
     global _quiet
     with _quiet_lock:
         if _quiet:
@@ -42,8 +43,10 @@ def quiet_mavsdk() -> None:
         from mavsdk import LogLevel, log_subscribe
 
         def handler(level: Any, message: str, file: str | None, line: int) -> bool:
-            if level >= LogLevel.WARN:
+            if level >= LogLevel.ERROR:
                 log.warning("%s", message)
+            elif level >= LogLevel.WARN:
+                log.info("%s", message)
             return True
 
         log_subscribe(handler)

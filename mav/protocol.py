@@ -511,6 +511,10 @@ def wait_heartbeat(channel: Channel, timeout: float, label: str | None = None) -
         if ok or remaining <= 0.25:
             break
         channel.link.send_heartbeat()  # a vehicle on udpin learns our address from it
+        # and ask for its HEARTBEAT rather than wait for the next one (MAV_CMD_REQUEST_MESSAGE 0)
+        channel.send(mavlink_module().MAVLink_command_long_message(channel.system_id, channel.component_id,
+                                                                   MAV_CMD_REQUEST_MESSAGE, 0, 0, 0, 0, 0,
+                                                                   0, 0, 0))
     if not ok:
         seen = channel.link.systems_seen
         others = ", ".join(str(s) for s in sorted(seen)) if seen else "none"

@@ -130,7 +130,8 @@ def test_start_and_set_current_and_arm(fleet):
         assert s.start("generic") == 0
         assert vehicle.mode == "AUTO" and vehicle.first_event("start") is not None
         assert s.start("ardupilot") == 0  # DO_SET_MODE AUTO (ArduPlane mode 10)
-        assert [c for _, c, r, _p in ep.stats.commands] == [224, 400, 300, 176]
+        # (512: discovery may have asked for a HEARTBEAT)
+        assert [c for _, c, r, _p in ep.stats.commands if c != 512] == [224, 400, 300, 176]
         assert s.home() == pytest.approx(vehicle.home, abs=1e-6)
     finally:
         link.close()
@@ -345,3 +346,46 @@ def test_compare_tolerances():
     assert compare_missions(sent, rounded, "px4") != []
     assert compare_missions(sent, sent[:-1]) == ["4 items on the vehicle, 5 uploaded"]
     assert Tolerance.for_autopilot("ardupilot").skip_home
+
+
+def test_endpoint_answers_capabilities_messages_and_reports_progress(fleet):
+    ep = fleet.endpoint(1)
+    vehicle = fleet.vehicles[0]
+    link, s = session_for(ep)
+    try:
+        s.connect(5)
+        c = s.client
+        assert c.command(520) == 0  # MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES
+        assert s.channel.wait_for(lambda: "AUTOPILOT_VERSION" in s.channel.latest, 2)
+        caps = s.channel.latest["AUTOPILOT_VERSION"].capabilities
+        assert caps & 4 and caps & 8192  # MISSION_INT and MAVLINK2
+        assert c.command(512, 148) == 0  # REQUEST_MESSAGE AUTOPILOT_VERSION
+        assert c.command(512, 9999) == 3  # an unknown message: UNSUPPORTED
+        assert c.command(511, 33, 50000) == 0  # GLOBAL_POSITION_INT at 20 Hz
+        assert ep.rates["GLOBAL_POSITION_INT"] == pytest.approx(20.0)
+        assert c.command(31337) == 3  # unknown command: MAV_RESULT_UNSUPPORTED
+        for name in ("HEARTBEAT", "SYS_STATUS", "GLOBAL_POSITION_INT", "ATTITUDE", "VFR_HUD",
+                     "MISSION_CURRENT", "HOME_POSITION"):
+            assert s.channel.wait_for(lambda n=name: n in s.channel.latest, 3), name
+        hb = s.channel.latest["HEARTBEAT"]
+        assert hb.type == 1 and hb.custom_mode == 12 and hb.base_mode & 128  # fixed wing, LOITER, armed
+        gp = s.channel.latest["GLOBAL_POSITION_INT"]
+        assert abs(gp.lat * 1e-7 - vehicle.lat) < 1e-3 and gp.relative_alt == pytest.approx(100_000, abs=2000)
+
+        # a short mission north of the vehicle, flown by the kinematic point in AUTO
+        lat0, lon0 = vehicle.lat, vehicle.lon
+        items = [MissionItem(seq=k, frame=6, command=16, current=int(k == 0), param2=5.0,
+                             x=round((lat0 + (15 + 25 * k) / 111_200) * 1e7), y=round(lon0 * 1e7), z=100.0)
+                 for k in range(3)]
+        s.upload(items)
+        assert s.start("generic") == 0
+        reached = []
+        deadline = time.monotonic() + 10
+        while len(reached) < 3 and time.monotonic() < deadline:
+            m = s.channel.recv(frozenset({"MISSION_ITEM_REACHED"}), 0.5)
+            if m is not None:
+                reached.append(m.seq)
+        assert reached == [0, 1, 2]
+        assert s.channel.wait_for(lambda: s.channel.latest["MISSION_CURRENT"].mission_state == 5, 3)
+    finally:
+        link.close()
