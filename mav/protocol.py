@@ -148,6 +148,8 @@ class MavlinkLink:
         self._channels: dict[tuple[int, int], Channel] = {}
         self._seen: dict[int, int] = {}  # system id -> MAV_AUTOPILOT from its heartbeats
         self._send_lock = threading.Lock()
+        self._open_lock = threading.Lock()
+        self._ml = mavlink_module()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._last_heartbeat = 0.0
@@ -155,17 +157,19 @@ class MavlinkLink:
         self.error: str | None = None
 
     def open(self) -> MavlinkLink:
-        if self.conn is not None:
-            return self
-        self.conn = open_mavlink(self.link, self.source_system, self.source_component)
-        if self.signing is not None:
-            from mav.signing import configure_signing
+        """Open the connection and start the reader (idempotent, safe from several threads)."""
+        with self._open_lock:
+            if self.conn is not None:
+                return self
+            conn = open_mavlink(self.link, self.source_system, self.source_component)
+            if self.signing is not None:
+                from mav.signing import configure_signing
 
-            configure_signing(self.conn.mav, self.signing, require=True, link_id=0)
-        self._ml = mavlink_module()
-        self.send_heartbeat()
-        self._thread = threading.Thread(target=self._run, name=f"mavlink {self.link}", daemon=True)
-        self._thread.start()
+                configure_signing(conn.mav, self.signing, require=True, link_id=0)
+            self.conn = conn
+            self.send_heartbeat()
+            self._thread = threading.Thread(target=self._run, name=f"mavlink {self.link}", daemon=True)
+            self._thread.start()
         return self
 
     def channel(self, system_id: int, component_id: int = 1) -> Channel:

@@ -74,6 +74,11 @@ class LossyRelay:
     def connection(self) -> str:
         return f"udpout:{self.host}:{self.port}"
 
+    @property
+    def clients(self) -> list[tuple[str, int]]:
+        """The ground station addresses seen so far."""
+        return list(self._clients)
+
     def start(self) -> LossyRelay:
         self._thread = threading.Thread(target=self._run, name="lossy-relay", daemon=True)
         self._thread.start()

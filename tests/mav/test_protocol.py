@@ -389,3 +389,20 @@ def test_endpoint_answers_capabilities_messages_and_reports_progress(fleet):
         assert s.channel.wait_for(lambda: s.channel.latest["MISSION_CURRENT"].mission_state == 5, 3)
     finally:
         link.close()
+
+
+def test_upload_all_opens_a_shared_link_once(fleet):
+    from mav.upload import Missions, UploadJob, upload_all
+    from mav.vehicles import Vehicle
+
+    a, b = fleet.endpoint(1), fleet.endpoint(2)
+    with LossyRelay([("127.0.0.1", a.port), ("127.0.0.1", b.port)], max_seconds=60) as hub:
+        missions = {1: mission(33), 2: mission(21, shift=5)}
+        link = parse_link(hub.connection)
+        jobs = [UploadJob(Vehicle(uav=u, connection=hub.connection, link=link, system_id=u),
+                          lambda ap, m=missions[u]: Missions(mission=m)) for u in (1, 2)]
+        reports = upload_all(jobs, discovery_timeout=5)
+        assert all(r.ok for r in reports), [r.error for r in reports]
+        assert compare_missions(missions[1], a.missions.items()) == []
+        assert compare_missions(missions[2], b.missions.items()) == []
+        assert len(hub.clients) == 1  # one ground station socket for both vehicles
