@@ -79,8 +79,10 @@ def plan_options_from_args(args: argparse.Namespace) -> Any:
 
         raise InputError(None, "--solver", "osqp solves quadratic programs only: use it with "
                                            "--objective energy, or --solver clarabel")
-    low = LowLevelOptions(transcription=TranscriptionOptions(objective=args.objective,
-                                                             discretization=args.discretization),
+    # OSQP has no cones: the zone becomes an inscribed 32-gon (about 0.5 % smaller)
+    low = LowLevelOptions(transcription=TranscriptionOptions(
+                              objective=args.objective, discretization=args.discretization,
+                              zone_polygon=32 if args.solver == "osqp" else 0),
                           scp=scp, guess=args.guess)
     if args.max_assignments < 1:
         from planner.errors import InputError

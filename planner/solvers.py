@@ -4,7 +4,9 @@ Every backend takes a `planner.transcription.ConicProgram` (Clarabel's conic for
 a `SolveResult`. Backends keep their workspace between iterations and only update numbers when
 the sparsity pattern is unchanged (Clarabel's and OSQP's `update`).
 - "clarabel": interior point, handles both objectives (SOCP and QP); the default.
-- "osqp": ADMM, for the quadratic "energy" objective only (no cones).
+- "osqp": ADMM, for the quadratic "energy" objective only (no cones: the zone as a polygon).
+  Measured here it needs thousands of ADMM iterations on these subproblems (1-2 s each against
+  Clarabel's 20-60 ms), so it is an alternative, not the default.
 - "cvxpy": the same program handed to cvxpy (any of its installed solvers, CLARABEL by default);
   slower, an independent path used to cross-check the direct backends.
 """
@@ -98,7 +100,7 @@ class OsqpBackend(Backend):
     name = "osqp"
     supports_cones = False
 
-    def __init__(self, tol: float = 1e-6, max_iter: int = 20000) -> None:
+    def __init__(self, tol: float = 1e-5, max_iter: int = 100000) -> None:
         import osqp
 
         self._osqp = osqp
@@ -109,8 +111,9 @@ class OsqpBackend(Backend):
 
     def solve(self, program: ConicProgram) -> SolveResult:
         if program.soc:
-            raise ValueError("OSQP solves quadratic programs only: use --objective energy, or "
-                             "--solver clarabel for the l2 objective")
+            raise ValueError("OSQP solves quadratic programs only: use --objective energy with "
+                             "the zone as a polygon (TranscriptionOptions.zone_polygon), or "
+                             "--solver clarabel")
         t0 = time.perf_counter()
         lo = np.concatenate([program.b[:program.zero], np.full(program.nonneg, -np.inf)])
         hi = program.b[: program.zero + program.nonneg]

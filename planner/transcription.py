@@ -52,6 +52,7 @@ class TranscriptionOptions:
     energy_weight: float = 1e3  # penalty per unit of energy slack
     active_set: bool = True  # avoidance rows only where the trust region can make them active
     margin_freeze_trust: float = 25.0  # m: below this position trust the chord margins stay fixed
+    zone_polygon: int = 0  # 0: the zone as second-order cones; M > 2: an inscribed M-gon (for QPs)
 
 
 @dataclass(frozen=True)
@@ -283,6 +284,19 @@ class Transcription:
                 coo.add(f"en_{side}_u2", r, self.iU[:, :, 1], 0.0)
                 if self.iEe is not None:
                     coo.add(f"en_{side}_e", r, self.iEe[:, :, k], -ENERGY_SLACK_SCALE)
+        if o.zone_polygon:
+            # the zone as an inscribed regular polygon: a_m . (X + d_j - c) <= r cos(pi / M)
+            m = int(o.zone_polygon)
+            ang = 2.0 * np.pi * np.arange(m) / m
+            a = np.column_stack([np.cos(ang), np.sin(ang)])
+            cx, cy = s.zone.center
+            offs = s.formation.offsets
+            r = rows_block("zone_poly", N * m).reshape(N, m)
+            coo.add("zone_poly", r[..., None], np.broadcast_to(self.iF, (N, m, 2)),
+                    np.broadcast_to(a * FORMATION_SCALE, (N, m, 2)))
+            rhs = s.zone.radius * np.cos(np.pi / m) - (offs[:, None, 0] - cx) * a[None, :, 0] \
+                - (offs[:, None, 1] - cy) * a[None, :, 1]
+            b_parts[-1][:] = rhs.ravel()
         self.n_static_nonneg = row - self.n_zero
         self.static_rows = row
         self.coo = coo
@@ -293,7 +307,7 @@ class Transcription:
         srow = 0
         cx, cy = s.zone.center
         offs = s.formation.offsets
-        for j in range(N):
+        for j in range(N if not o.zone_polygon else 0):
             soc_coo.add(f"zone{j}", srow + np.arange(1, 3), self.iF, -1.0)
             soc_b.append(np.array([s.zone.radius, offs[j, 0] - cx, offs[j, 1] - cy])
                          / FORMATION_SCALE)
@@ -307,7 +321,7 @@ class Transcription:
             soc_dims += [4] * (N * K1)
             srow += N * K1 * 4
         self.soc_coo = soc_coo
-        self.soc_b = np.concatenate(soc_b)
+        self.soc_b = np.concatenate(soc_b) if soc_b else np.zeros(0)
         self.soc_dims = soc_dims
         self.soc_arrays = soc_coo.arrays()
         self.static_arrays = list(coo.arrays())

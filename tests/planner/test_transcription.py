@@ -1,0 +1,139 @@
+"""The convex subproblem: half-spaces against the exact constraints, the rows of the program
+against the nonlinear model, and the solver backends against each other."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planner.assignment import assign
+from planner.guess import initial_guess
+from planner.lowlevel import course_turns
+from planner.scenario import load_scenario
+from planner.solvers import ClarabelBackend, CvxpyBackend, OsqpBackend
+from planner.transcription import (
+    ALL_AVOIDANCE,
+    NO_AVOIDANCE,
+    Nominal,
+    Transcription,
+    TranscriptionOptions,
+)
+
+
+def setup(configs, name="paper-v", n=None, **options):  # noqa: ANN001
+    s = load_scenario(configs / f"{name}.toml")
+    if n is not None:
+        s = s.first(n)
+    a = assign(s)
+    g = initial_guess(s, a)
+    S = np.array([t.states for t in g])
+    U = np.array([t.controls for t in g])
+    tr = Transcription(s, a.points, TranscriptionOptions(**options), course_turns(S, s.final.course))
+    return s, tr, Nominal(S, U, np.array(s.zone.center))
+
+
+def avoidance_rows(tr, prog):  # noqa: ANN001
+    """(A, b) of the obstacle rows and of the separation rows appended after the static rows."""
+    n_obs, n_pair = tr.last_active
+    A = prog.A.tocsr()
+    lo = tr.static_rows
+    return (A[lo:lo + n_obs], prog.b[lo:lo + n_obs], A[lo + n_obs:lo + n_obs + n_pair],
+            prog.b[lo + n_obs:lo + n_obs + n_pair])
+
+
+def test_half_spaces_are_tangent_at_the_nominal_and_inside_the_exact_safe_set(configs):
+    s, tr, nom = setup(configs)
+    trust = np.array([5000.0, 5000.0, 500, 50, 7, 3])  # everything active
+    prog = tr.program(nom, trust, ALL_AVOIDANCE)
+    Ao, bo, Ap, bp = avoidance_rows(tr, prog)
+    assert Ao.shape[0] == tr.N * tr.K * tr.n_obs and Ap.shape[0] == len(tr.pairs) * tr.K
+    z0 = np.zeros(tr.nz)
+    z0[tr.iS] = nom.states / tr.ds
+    # at the nominal the linearized rows equal the exact constraints (obstacles: |d| - r - m)
+    lhs = Ao @ z0 - bo  # <= 0 when satisfied
+    dist = np.linalg.norm(nom.states[:, 1:, None, :2] - tr.obs_center, axis=-1)
+    np.testing.assert_allclose(-lhs, (dist - tr.obs_radius - tr.clearance.obstacle[:, 1:]).ravel(),
+                               atol=1e-9)
+    i, j = tr.pairs[:, 0], tr.pairs[:, 1]
+    pd = np.linalg.norm(nom.states[i, 1:, :3] - nom.states[j, 1:, :3], axis=-1)
+    need = tr.pair_need[:, None] + tr.clearance.pair[:, 1:]
+    np.testing.assert_allclose(-(Ap @ z0 - bp), (pd - need).ravel(), atol=1e-9)
+    # any point that satisfies a half-space satisfies the exact (non-convex) constraint
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        z = z0.copy()
+        z[tr.iS[..., :3]] += rng.normal(0, 0.3, tr.iS[..., :3].shape)  # hundreds of metres
+        S = z[tr.iS] * tr.ds
+        ok_o = (Ao @ z - bo) <= 1e-9
+        d = np.linalg.norm(S[:, 1:, None, :2] - tr.obs_center, axis=-1) - tr.obs_radius
+        assert np.all(d.ravel()[ok_o] >= tr.clearance.obstacle[:, 1:].ravel()[ok_o] - 1e-6)
+        ok_p = (Ap @ z - bp) <= 1e-9
+        d = np.linalg.norm(S[i, 1:, :3] - S[j, 1:, :3], axis=-1)
+        need = (tr.pair_need[:, None] + tr.clearance.pair[:, 1:]).ravel()
+        assert np.all(d.ravel()[ok_p] >= need[ok_p] - 1e-6)
+
+
+def test_active_set_keeps_every_row_the_trust_region_can_reach(configs):
+    s, tr, nom = setup(configs)
+    for scale in (1.0, 0.1, 0.01):
+        trust = np.array([2000.0, 2000, 200, 20, 6, 3]) * scale
+        obs, pairs = tr.active_avoidance(nom, trust)
+        reach = np.hypot(trust[0], trust[1])
+        dist = np.linalg.norm(nom.states[:, 1:, None, :2] - tr.obs_center, axis=-1) - tr.obs_radius
+        i, k, o = np.nonzero(dist < reach)
+        kept = {tuple(r) for r in obs.tolist()}
+        assert all((a, b + 1, c) in kept for a, b, c in zip(i, k, o, strict=True))
+
+
+def test_linearized_dynamics_rows_predict_the_nonlinear_defect(configs):
+    s, tr, nom = setup(configs, n=2)
+    prog = tr.program(nom, np.array([100.0, 100, 10, 2, 0.3, 0.1]), NO_AVOIDANCE)
+    A = prog.A.tocsr()
+    rows = slice(tr.b_slices["dyn"].start, tr.b_slices["dyn"].stop)
+    rng = np.random.default_rng(1)
+    dS = rng.normal(0, 1, nom.states.shape) * np.array([1, 1, 0.2, 0.02, 1e-3, 1e-3])
+    dU = rng.normal(0, 0.01, nom.controls.shape)
+    z = np.zeros(tr.nz)
+    z[tr.iS] = (nom.states + dS) / tr.ds
+    z[tr.iU] = (nom.controls + dU) / tr.du
+    predicted = (A[rows] @ z - prog.b[rows]).reshape(tr.N, tr.K, 6) * tr.ds
+    actual = tr.defects(nom.states + dS, nom.controls + dU)
+    base = tr.defects(nom.states, nom.controls)
+    # first order: the model error is far smaller than the change it predicts
+    change = np.abs(actual - base).max()
+    assert np.abs(predicted - actual).max() < 0.01 * change
+
+
+@pytest.mark.parametrize("objective", ["l2", "energy"])
+def test_backends_agree_on_a_subproblem(configs, objective):
+    s, tr, nom = setup(configs, n=3, objective=objective)
+    prog = tr.program(nom, np.array([300.0, 300, 50, 5, 0.5, 0.2]), ALL_AVOIDANCE)
+    a = ClarabelBackend(tol=1e-8).solve(prog)
+    b = CvxpyBackend("CLARABEL").solve(prog)
+    assert a.ok and b.ok
+    va = prog.q @ a.z + 0.5 * a.z @ (prog.P @ a.z)
+    vb = prog.q @ b.z + 0.5 * b.z @ (prog.P @ b.z)
+    assert va == pytest.approx(vb, rel=1e-5, abs=1e-6)
+    if objective == "energy":
+        s, tr, nom = setup(configs, n=3, objective=objective, zone_polygon=64)
+        prog = tr.program(nom, np.array([300.0, 300, 50, 5, 0.5, 0.2]), ALL_AVOIDANCE)
+        assert not prog.soc
+        a = ClarabelBackend(tol=1e-8).solve(prog)
+        c = OsqpBackend(tol=1e-7).solve(prog)
+        assert a.ok and c.ok
+        va = prog.q @ a.z + 0.5 * a.z @ (prog.P @ a.z)
+        vc = prog.q @ c.z + 0.5 * c.z @ (prog.P @ c.z)
+        assert vc == pytest.approx(va, rel=1e-3)
+    else:
+        with pytest.raises(ValueError, match="quadratic programs only"):
+            OsqpBackend().solve(prog)
+
+
+def test_soft_form_is_feasible_where_the_hard_form_is_not(configs):
+    s, tr, nom = setup(configs, n=3)
+    tiny = np.array([1.0, 1.0, 0.1, 0.01, 1e-3, 1e-3])  # the guess cannot be mended within 1 m
+    hard = ClarabelBackend().solve(tr.program(nom, tiny, ALL_AVOIDANCE))
+    soft_tr = tr.soft_twin()
+    soft = ClarabelBackend().solve(soft_tr.program(nom, tiny, ALL_AVOIDANCE))
+    assert not hard.ok and soft.ok
+    assert soft_tr.slack_penalty(soft.z) > 0.0
