@@ -45,7 +45,7 @@ class Backend:
 class ClarabelBackend(Backend):
     name = "clarabel"
 
-    def __init__(self, tol: float = 1e-6, max_iter: int = 100, refine: bool = False) -> None:
+    def __init__(self, tol: float = 1e-5, max_iter: int = 100, refine: bool = False) -> None:
         import clarabel
 
         self._clarabel = clarabel

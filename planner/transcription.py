@@ -51,6 +51,7 @@ class TranscriptionOptions:
     avoid_weight: float = 1e3  # penalty per unit of avoidance slack (AVOID_SLACK_SCALE metres)
     energy_weight: float = 1e3  # penalty per unit of energy slack
     active_set: bool = True  # avoidance rows only where the trust region can make them active
+    active_reach_cap: float = 300.0  # m: rows farther than this from binding wait for the next step
     margin_freeze_trust: float = 25.0  # m: below this position trust the chord margins stay fixed
     zone_polygon: int = 0  # 0: the zone as second-order cones; M > 2: an inscribed M-gon (for QPs)
 
@@ -410,21 +411,29 @@ class Transcription:
         return obs, pairs
 
     def active_avoidance(self, nom: Nominal, trust: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Entries (i, k, o) and (pair, k) whose half-spaces the trust region can make active."""
+        """Entries (i, k, o) and (pair, k) whose half-spaces the step can make active.
+
+        A node moves at most the trust region's horizontal reach; a pair closes at most twice
+        that. Both are capped at `active_reach_cap`: a far constraint that a large step does break
+        shows in the nonlinear check of that step, and the next nominal then brings it in.
+        """
         S = nom.states
         reach = float(np.hypot(trust[0], trust[1])) if self.options.active_set else np.inf
+        obs_reach = min(reach, self.options.active_reach_cap) if self.options.active_set else np.inf
+        pair_reach = (min(2.0 * reach, self.options.active_reach_cap) if self.options.active_set
+                      else np.inf)
         obs = np.zeros((0, 3), dtype=np.int64)
         if self.n_obs:
             dist = np.linalg.norm(S[:, 1:, None, :2] - self.obs_center[None, None], axis=-1)
             need = self.obs_radius + self.clearance.obstacle[:, 1:]
-            obs = np.argwhere(dist - need < reach + 10.0)
+            obs = np.argwhere(dist - need < obs_reach + 10.0)
             obs[:, 1] += 1  # node index
         pairs = np.zeros((0, 2), dtype=np.int64)
         if len(self.pairs):
             i, j = self.pairs[:, 0], self.pairs[:, 1]
             dist = np.linalg.norm(S[i, 1:, :3] - S[j, 1:, :3], axis=-1)
             need = self.pair_need[:, None] + self.clearance.pair[:, 1:]
-            pairs = np.argwhere(dist - need < 2.0 * reach + 10.0)
+            pairs = np.argwhere(dist - need < pair_reach + 10.0)
             pairs[:, 1] += 1
         return obs, pairs
 
