@@ -25,6 +25,7 @@ FINE_DT = 0.05  # s
 # How far a state may overshoot its bound between two nodes that both respect it (a quadratic
 # speed profile between linear controls overshoots by at most h |du1| / 8).
 BOUND_TOLERANCE = {"altitude": 1.0, "speed": 0.5, "flight_path_angle": 0.02}
+ENERGY_TOLERANCE = 0.005  # m/s^2 over the energy-rate bounds between the nodes
 
 
 @dataclass
@@ -41,6 +42,7 @@ class FineCheck:
     clearance_at: tuple[int, int, float]  # (uav index, obstacle index, t)
     bound_excess: dict[str, float] = field(default_factory=dict)  # state bounds on the grid
     energy_excess: float = 0.0  # max violation of the energy-rate bounds on the grid (m/s^2)
+    energy_over: np.ndarray | None = None  # (N, M) how far outside the band (m/s^2, <= 0 inside)
     pair_min: np.ndarray | None = None  # (P, M) distances, for repairs and plots
     pair_need: np.ndarray | None = None  # (P,) planned separation of each pair
     separation_short: float = 0.0  # worst shortfall against the planned separation (m)
@@ -67,7 +69,7 @@ class FineCheck:
         for key, excess in self.bound_excess.items():
             if excess > BOUND_TOLERANCE[key]:
                 out.append(f"{key} limit exceeded by {excess:.3g} between the nodes")
-        if self.energy_excess > 1e-3:
+        if self.energy_excess > ENERGY_TOLERANCE:
             out.append(f"energy rate exceeded by {self.energy_excess:.3g} m/s^2 on the fine grid")
         return out
 
@@ -127,17 +129,19 @@ def fine_check(scenario: Scenario, points: tuple[int, ...], states: np.ndarray,
         "flight_path_angle": float(max(0.0, np.max(lim.flight_path_angle[0] - x[..., 5]),
                                        np.max(x[..., 5] - lim.flight_path_angle[1]))),
     }
-    energy_excess = 0.0
+    energy_excess, energy_over = 0.0, None
     if lim.energy_rate is not None:
         u = _controls_on_grid(controls, t_nodes, t)
         e = G * np.sin(x[..., 5]) + u[..., 0]
         emin, emax = lim.energy_rate.bounds(x[..., 3], np.abs(u[..., 1]))
-        energy_excess = float(max(0.0, np.max(e - emax), np.max(emin - e)))
+        energy_over = np.maximum(e - emax, emin - e)
+        energy_excess = float(max(0.0, np.max(energy_over)))
     return FineCheck(t=t, states=x, node_error=node_error, formation_error=formation_error,
                      formation_reference=(float(ref[0]), float(ref[1])), zone_excess=zone_excess,
                      min_separation=min_sep, separation_at=sep_at, min_clearance=min_clr,
                      clearance_at=clr_at, bound_excess=bound_excess, energy_excess=energy_excess,
-                     pair_min=pair_d, pair_need=need, separation_short=short)
+                     pair_min=pair_d, pair_need=need, separation_short=short,
+                     energy_over=energy_over)
 
 
 def _controls_on_grid(controls: np.ndarray, t_nodes: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -167,7 +171,8 @@ def repair_margins(tr: Transcription, check: FineCheck, extra: float = 0.5, tol:
     k_of = np.clip(np.searchsorted(tr.t, check.t, side="right") - 1, 0, tr.K - 1)
     changed = False
 
-    def raise_nodes(margin: np.ndarray, dips: np.ndarray) -> bool:
+    def raise_nodes(margin: np.ndarray, dips: np.ndarray, tol: float = tol, extra: float = extra
+                    ) -> bool:
         # dips (..., K) -> per node (..., K+1): the larger dip of its two intervals
         bump = np.zeros_like(margin)
         bump[..., :-1] = dips
@@ -186,4 +191,7 @@ def repair_margins(tr: Transcription, check: FineCheck, extra: float = 0.5, tol:
     if check.pair_min is not None:
         dips = _interval_dips(tr.pair_need[:, None] - check.pair_min, k_of, tr.K)  # (P, K)
         changed |= raise_nodes(tr.clearance.pair_repair, dips)
+    if check.energy_over is not None and check.energy_excess > ENERGY_TOLERANCE:
+        dips = _interval_dips(check.energy_over, k_of, tr.K)  # (N, K) m/s^2
+        changed |= raise_nodes(tr.clearance.energy_repair, dips, ENERGY_TOLERANCE, 0.01)
     return changed

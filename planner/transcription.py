@@ -78,12 +78,18 @@ class Clearance:
     pair_repair: np.ndarray  # (P, K+1)
     obstacle_chord: np.ndarray
     pair_chord: np.ndarray
+    energy_repair: np.ndarray  # (N, K+1) m/s^2 taken off both ends of the energy-rate band
+    energy_chord: np.ndarray  # (N, K+1) the same, for how g sin(gamma) bends between nodes
     chord_set: bool = False
 
     @classmethod
     def zeros(cls, n: int, k1: int, n_obs: int, n_pairs: int) -> Clearance:
         return cls(np.zeros((n, k1, n_obs)), np.zeros((n_pairs, k1)), np.zeros((n, k1, n_obs)),
-                   np.zeros((n_pairs, k1)))
+                   np.zeros((n_pairs, k1)), np.zeros((n, k1)), np.zeros((n, k1)))
+
+    @property
+    def energy(self) -> np.ndarray:
+        return self.energy_repair + self.energy_chord
 
     @property
     def obstacle(self) -> np.ndarray:
@@ -381,13 +387,15 @@ class Transcription:
                                self.wind, sensitivities=False)[0]
         return S[:, 1:] - x1
 
-    def chord_margins(self, nom: Nominal) -> tuple[np.ndarray, np.ndarray]:
+    def chord_margins(self, nom: Nominal) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Extra clearance (N, K+1, O) and (P, K+1) for how the path may dip between nodes.
 
         Two nodes at distance r from a centre are joined by a path that, if straight, dips
         c^2 / (8 r) closer (c the distance flown in one interval; for a pair, the relative
         displacement), and an acceleration a bends it by up to a h^2 / 8 more. Computed from the
         nominal's speeds and controls at both ends of each interval, ahead of the fine check.
+        The energy rate g sin(gamma) + u1 bends between nodes as gamma does:
+        g (|du3| / (h V) + |u1 u3| / V^2) h^2 / 8.
         """
         S, U = nom.states, nom.controls
         vel = _ground_velocity(S, self.wind)  # (N, K+1, 3)
@@ -408,7 +416,15 @@ class Transcription:
             rel = both_sides(np.linalg.norm(vel[i] - vel[j], axis=-1) * self.h)
             pairs = rel ** 2 / (8.0 * self.pair_need[:, None]) + bend[i] + bend[j]
             pairs[:, -1] = 0.0  # at the rendezvous the formation itself sets the distance
-        return obs, pairs
+        energy = np.zeros((self.N, self.K1))
+        if self.energy is not None:
+            V = S[..., 3]
+            du3 = np.abs(np.diff(U[..., 2], axis=-1))
+            curv = du3 / (self.h * V[:, :-1]) + np.abs(U[:, :-1, 0] * U[:, :-1, 2]) / V[:, :-1] ** 2
+            dev = G * curv * self.h ** 2 / 8.0  # (N, K) per interval
+            energy[:, :-1] = dev
+            energy[:, 1:] = np.maximum(energy[:, 1:], dev)
+        return obs, pairs, energy
 
     def active_avoidance(self, nom: Nominal, trust: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Entries (i, k, o) and (pair, k) whose half-spaces the step can make active.
@@ -462,6 +478,12 @@ class Transcription:
         lo = np.minimum(lo, hi)  # a nominal outside the bounds: the bound wins
         b[bs["s_hi"]] = (hi / ds).ravel()
         b[bs["s_lo"]] = (-lo / ds).ravel()
+        # the margins follow the nominal while steps are large, then stay fixed, so that the
+        # last iterations do not chase a target that moves with them
+        c = self.clearance
+        if trust[0] >= self.options.margin_freeze_trust or not c.chord_set:
+            c.obstacle_chord, c.pair_chord, c.energy_chord = self.chord_margins(nom)
+            c.chord_set = True
         if self.energy is not None:
             self._energy_rows(S, U, vals, b)
         # avoidance rows (phase 2), appended to the nonnegative block
@@ -469,12 +491,6 @@ class Transcription:
         obs_act = pair_act = np.zeros((0, 3 if self.n_obs else 2), dtype=np.int64)
         base = self.static_rows
         if avoid.obstacles or avoid.separation:
-            # the margins follow the nominal while steps are large, then stay fixed, so that
-            # the last iterations do not chase a target that moves with them
-            c = self.clearance
-            if trust[0] >= self.options.margin_freeze_trust or not c.chord_set:
-                c.obstacle_chord, c.pair_chord = self.chord_margins(nom)
-                c.chord_set = True
             obs_act, pair_act = self.active_avoidance(nom, trust)
             if not avoid.obstacles:
                 obs_act = obs_act[:0]
@@ -539,6 +555,8 @@ class Transcription:
         c0 = G * np.sin(gam) - gcos * gam  # g sin(gamma) + u1 ~ gcos * gamma + u1 + c0
         assert self.energy is not None
         emin, emax = self.energy.bounds(V, a2)
+        emin = emin + self.clearance.energy
+        emax = emax - self.clearance.energy
         for side, bound, which in (("hi", emax, "max"), ("lo", emin, "min")):
             dv, da = self.energy.gradients(V, a2, which)
             e0 = bound - dv * V - da * a2  # bound ~ dv V + da sgn u2 + e0
@@ -618,7 +636,8 @@ class Transcription:
         assert self.energy is not None
         c = G * np.sin(S[..., 5]) + U[..., 0]
         emin, emax = self.energy.bounds(S[..., 3], np.abs(U[..., 1]))
-        return np.maximum(0.0, np.maximum(c - emax, emin - c))
+        m = self.clearance.energy
+        return np.maximum(0.0, np.maximum(c - (emax - m), (emin + m) - c))
 
     def merit(self, nom: Nominal, avoid: Avoid) -> float:
         """Nonlinear penalized cost: objective plus the defects and violations weighted like
