@@ -65,6 +65,10 @@ class FleetOptions:
     wind: tuple[float, float] | None = None  # overrides [sim] wind
     turbulence: float | None = None  # overrides [sim] turbulence
     max_wall: float | None = None  # s of wall time after which run() gives up
+    # Finish early: once the simulated time is past `finish_after` and every (uav, seq) of
+    # `finish_reached` has been reported reached (MISSION_ITEM_REACHED), run() returns "finished".
+    finish_after: float | None = None
+    finish_reached: tuple[tuple[int, int], ...] = ()
 
 
 def speed_grid(scenario: Scenario) -> tuple[float, ...]:
@@ -158,6 +162,21 @@ class Fleet:
         return all(v.started for v in self.vehicles)
 
     @property
+    def arrived(self) -> tuple[int, ...]:
+        """UAV ids that have reached their item of `options.finish_reached`."""
+        want = dict(self.options.finish_reached)
+        return tuple(v.uav_id for v in self.vehicles
+                     if v.uav_id in want and any(e.seq == want[v.uav_id] for e in v.log.reached))
+
+    @property
+    def finished(self) -> bool:
+        """Past `finish_after` with every `finish_reached` item reached (False when not set)."""
+        o = self.options
+        if o.finish_after is None or self.t < o.finish_after - 1e-9:
+            return False
+        return len(self.arrived) == len(dict(o.finish_reached))
+
+    @property
     def mav_clock(self) -> float:
         """The endpoints' clock: the hold's wall time, then the simulated time after it, then
         (once `freeze()` stopped the flight) the wall time again."""
@@ -226,7 +245,8 @@ class Fleet:
             progress: Callable[[Fleet], None] | None = None, check_every: int = 25) -> str:
         """Step until simulated time `until` (default: options.duration; None: forever).
 
-        Returns why it stopped: "until", "stopped" (should_stop) or "wall" (max_wall).
+        Returns why it stopped: "until", "finished" (see `FleetOptions.finish_after`), "stopped"
+        (should_stop) or "wall" (max_wall).
         """
         o = self.options
         if self.holding and not self.hold(should_stop, o.max_wall):
@@ -247,6 +267,8 @@ class Fleet:
                     self.wait_sockets(left)
                     self.service()
             if n % check_every == 0:
+                if self.finished:
+                    return "finished"
                 if progress is not None:
                     progress(self)
                 if should_stop is not None and should_stop():

@@ -46,6 +46,8 @@ class FleetStatus:
     wall_hold: float  # s held at t = 0
     wall_flight: float  # s of wall time flying (so far)
     steps: int
+    arrived: tuple[int, ...] = ()  # UAV ids that reached their FleetOptions.finish_reached item
+    reason: str = ""  # why the flight ended: "until" (duration flown) or "finished"
 
 
 class FleetProcess:
@@ -172,10 +174,13 @@ def _child_main(conn: Any, scenario: Scenario, options: FleetOptions, max_wall: 
     times = {"build": 0.0, "hold": 0.0, "flight": 0.0}
     phase = "hold"
 
+    reason = ""
+
     def status() -> FleetStatus:
         started = tuple(v.uav_id for v in fleet.vehicles if v.started) if fleet else ()
         return FleetStatus(phase, fleet.t if fleet else 0.0, started, times["build"], times["hold"],
-                           times["flight"], fleet.steps if fleet else 0)
+                           times["flight"], fleet.steps if fleet else 0,
+                           fleet.arrived if fleet else (), reason)
 
     stopping = False
 
@@ -213,7 +218,7 @@ def _child_main(conn: Any, scenario: Scenario, options: FleetOptions, max_wall: 
 
         reason = fleet.run(should_stop=poll, progress=progress)
         times["flight"] = time.monotonic() - t_fly
-        if reason != "until":
+        if reason not in ("until", "finished"):
             return
         phase = "done"
         fleet.freeze()
