@@ -7,7 +7,9 @@ trim, turbulence seeded from `[sim] seed` and the UAV id) and, unless `mavlink=F
 host:(base_port + k - 1) with system id = its UAV id. `step()` advances every aircraft by one
 dt and then services MAVLink with the simulated time, so a client sees consistent time and
 telemetry rates are in simulated time. `run()` steps in real time (times `speed`) or as fast as
-possible (`speed=None`), until a simulated time, a stop request or a wall-clock limit.
+possible (`speed=None`), until a simulated time, a stop request or a wall-clock limit, or (with
+`finish_after` / `finish_reached`) once every listed UAV has reached its item and the clock is
+past `finish_after`: what `rendezvous fly` uses to stop a margin after the rendezvous.
 
 Hold start (`hold=True`): the simulated clock stays at t = 0, the aircraft frozen at their
 trimmed initial states while MAVLink is serviced on the wall clock (uploads, downloads,

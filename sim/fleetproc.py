@@ -2,13 +2,15 @@
 
 `FleetProcess(scenario, options)` spawns a process that builds a `sim.fleet.Fleet` and runs it:
 with `hold=True` the clock stays at t = 0 until every vehicle has been started over MAVLink,
-then it flies `duration` simulated seconds (as fast as possible unless `speed` is set) and keeps
-answering MAVLink (clock frozen at the end) until told to stop. The parent talks to it through
-a pipe:
+then it flies `duration` simulated seconds (as fast as possible unless `speed` is set), or less
+when `finish_after` / `finish_reached` are set and met (`FleetStatus.reason` "finished"), and
+keeps answering MAVLink (clock frozen at the end) until told to stop. The parent talks to it
+through a pipe:
 - `start(timeout)` waits until the vehicles listen and returns their (uav, connection, system
   id); `status()` -> `FleetStatus` (phase "hold" / "flying" / "done", simulated time, wall
-  times); `wait(timeout)` blocks until the flight is done; `flight_log()` fetches the
-  `FlightLog`; `stop()` ends the child (also on leaving the `with` block).
+  times, the UAVs that reached their `finish_reached` item); `wait(timeout)` blocks until the
+  flight is done; `flight_log()` fetches the `FlightLog`; `stop()` ends the child (also on
+  leaving the `with` block).
 The child ends by itself when the parent process is gone or the pipe is closed, after
 `max_wall` seconds of wall time in total, and on any error (reported to the parent).
 """

@@ -168,3 +168,26 @@ def test_real_time_pacing_never_runs_ahead_of_the_wall_clock(two):
         wall = time.monotonic() - t0
     assert fleet.t == pytest.approx(2.0)
     assert wall >= 2.0 / 10.0 - 0.01  # 10 x real time at most
+
+
+def test_run_finishes_once_every_uav_reached_its_item_and_the_time_has_passed(two):
+    plan = synthetic_plan(two, seed=2)
+    missions = build_missions(plan)
+    finish = tuple((u, m.rendezvous_seq) for u, m in missions.items())
+    tf = two.rendezvous_time
+    options = FleetOptions(mavlink=False, speed=None, duration=tf + 60.0, finish_after=tf + 2.0,
+                           finish_reached=finish)
+    with Fleet(two, options) as fleet:
+        start_all(fleet, missions)
+        assert fleet.run(until=tf - 5.0) == "until"  # before the item: nobody has arrived
+        assert fleet.arrived == () and not fleet.finished
+        assert fleet.run() == "finished"
+        assert tf + 2.0 <= fleet.t < tf + 3.0  # stopped soon after finish_after, not at the duration
+        assert fleet.arrived == tuple(u.id for u in two.uavs)
+        for u, seq in finish:
+            assert seq in [e.seq for e in fleet.vehicles[two.uav_index(u)].log.reached]
+    # an item nobody reaches: the full duration is flown
+    never = tuple((u, 999) for u, _ in finish)
+    with Fleet(two, replace(options, duration=tf + 4.0, finish_reached=never)) as fleet:
+        start_all(fleet, missions)
+        assert fleet.run() == "until" and fleet.t == pytest.approx(tf + 4.0)
