@@ -74,11 +74,14 @@ def plan(scenario: Scenario, options: PlanOptions | None = None,
         low = plan_for_assignment(scenario, a, o.low, log=log)
         seconds = time.perf_counter() - t1
         t_scp += seconds
-        attempts.append(_attempt_record(scenario, low, seconds))
+        record = _attempt_record(scenario, low, seconds)
+        if low.status != "converged":
+            record["diagnosis"] = diagnose(low)
+        attempts.append(record)
         if say:
             say(f"  low level: {low.status} after {len(low.iterations)} iterations "
                 f"({seconds:.2f} s)" + ("" if low.status == "converged"
-                                         else ": " + "; ".join(low.messages[-3:])))
+                                         else ": " + "; ".join(record["diagnosis"][:3])))
         if best is None or _better(low, best):
             best = low
         if low.status == "converged":

@@ -64,6 +64,7 @@ class ScpState:
     iteration: int = 0
     phase_iteration: int = 0
     failures: int = 0
+    soft_streak: int = 0  # consecutive iterations that needed the soft (penalized) form
     solve_time: float = 0.0
     history: list[dict[str, Any]] = field(default_factory=list)
 
@@ -177,6 +178,7 @@ def solve_scp(tr: Transcription, initial: Nominal, options: ScpOptions | None = 
                 break
             continue
         st.failures = 0
+        st.soft_streak = st.soft_streak + 1 if form is not tr else 0
         assert res.z is not None
         cand = form.unpack(res.z)
         step = np.max(np.abs(cand.states - st.nominal.states).reshape(-1, 6), axis=0)
@@ -194,6 +196,10 @@ def solve_scp(tr: Transcription, initial: Nominal, options: ScpOptions | None = 
             # merit worse, so that an unsolvable case cannot cycle at one trust region
             if form.slack_penalty(res.z) < 1e-6 * max(1.0, abs(j_lin)) or rho < 0.0:
                 st.trust = st.trust * o.shrink
+            elif st.soft_streak >= 3:
+                # the linearized constraints keep needing slack: the case may be infeasible;
+                # shrink fast so that the loop ends and the next assignment can be tried
+                st.trust = st.trust * 0.3
         else:
             # shrink relative to the step actually taken, so that a trust region much larger
             # than the steps does not cost one rejected iteration per halving
@@ -227,7 +233,7 @@ def solve_scp(tr: Transcription, initial: Nominal, options: ScpOptions | None = 
             break
         if phase == 1 and st.phase_iteration >= o.phase1_max_iterations:
             next_phase()
-        elif float(np.max(st.trust / trust0)) < 1e-7:
+        elif float(np.max(st.trust / trust0)) < 1e-6:
             status = "trust_region_collapsed"
             break
     final = violation_summary(tr, st.nominal, ALL_AVOIDANCE)
