@@ -42,8 +42,8 @@ def avoidance_rows(tr, prog):  # noqa: ANN001
 
 
 def test_half_spaces_are_tangent_at_the_nominal_and_inside_the_exact_safe_set(configs):
-    s, tr, nom = setup(configs)
-    trust = np.array([5000.0, 5000.0, 500, 50, 7, 3])  # everything active
+    s, tr, nom = setup(configs, active_set=False)  # every row present
+    trust = np.array([5000.0, 5000.0, 500, 50, 7, 3])
     prog = tr.program(nom, trust, ALL_AVOIDANCE)
     Ao, bo, Ap, bp = avoidance_rows(tr, prog)
     assert Ao.shape[0] == tr.N * tr.K * tr.n_obs and Ap.shape[0] == len(tr.pairs) * tr.K
@@ -78,7 +78,7 @@ def test_active_set_keeps_every_row_the_trust_region_can_reach(configs):
     for scale in (1.0, 0.1, 0.01):
         trust = np.array([2000.0, 2000, 200, 20, 6, 3]) * scale
         obs, pairs = tr.active_avoidance(nom, trust)
-        reach = np.hypot(trust[0], trust[1])
+        reach = min(np.hypot(trust[0], trust[1]), tr.options.active_reach_cap)
         dist = np.linalg.norm(nom.states[:, 1:, None, :2] - tr.obs_center, axis=-1) - tr.obs_radius
         i, k, o = np.nonzero(dist < reach)
         kept = {tuple(r) for r in obs.tolist()}
