@@ -54,6 +54,18 @@ def plot_flight_report(plan: Plan, log: FlightLog, report: dict[str, Any], path:
     ax.plot(desired[:, 1], desired[:, 0], "k^", ms=7, mfc="none", label="desired formation (best fit)")
     for i in range(len(ids)):
         ax.plot(at_tf[i, 1], at_tf[i, 0], "o", color=uav_color(i), ms=4)
+    ms = report["min_separation_m"]
+    if ms["value"] is not None:  # the closest pair, joined
+        k = int(np.argmin(np.abs(t - ms["t_s"])))
+        a, b = ids.index(ms["uavs"][0]), ids.index(ms["uavs"][1])
+        ax.plot([p[k, a, 1], p[k, b, 1]], [p[k, a, 0], p[k, b, 0]], "r:", lw=1.2,
+                label=f"closest pair {ms['value']:.0f} m")
+    at = report.get("obstacle_clearance_at")
+    if at:  # the closest approach to an obstacle
+        k = int(np.argmin(np.abs(t - at["t_s"])))
+        i = ids.index(at["uav"])
+        ax.plot(p[k, i, 1], p[k, i, 0], "rx", ms=9, mew=2,
+                label=f"closest to an obstacle {report['min_obstacle_clearance_m']:.1f} m")
     ax.plot([], [], "k--", lw=0.9, label="planned")
     ax.plot([], [], "k-", lw=1.3, label="flown")
     verdict = "PASS" if report["pass"] else "FAIL: " + ", ".join(report.get("failed", []))

@@ -214,7 +214,7 @@ def _run(scenario: Scenario, plan: Plan, o: FlyOptions, tmp: Path, wall: dict[st
     from planner.output import write_json
     from planner.plan_io import save_plan
     from sim.flight_plots import plot_flight_report
-    from sim.report import failure_lines, flight_report, planned_track
+    from sim.report import flight_report, planned_track
 
     # 2. plan.json and the missions
     t0 = time.perf_counter()
@@ -252,9 +252,6 @@ def _run(scenario: Scenario, plan: Plan, o: FlyOptions, tmp: Path, wall: dict[st
     report["wall_time_s"] = dict(wall)
     report["warnings"] = list(warnings)
     write_json(tmp / "report.json", report)
-    if not report["pass"]:
-        for line in failure_lines(report):
-            _say(o, f"check failed: {line}")
     return FlyResult(out=tmp, plan=plan, report=report, log=log, missions=missions, uploads=uploads,
                      wall=wall)
 

@@ -248,9 +248,12 @@ def check_lines(report: dict[str, Any]) -> list[str]:
     lines = []
     for name, c in report["checks"].items():
         way, unit, _ = CHECKS.get(name, ("max", "", ""))
-        value = "none" if c["value"] is None or not math.isfinite(c["value"]) else f"{c['value']:.3f}"
+        if c["value"] is None or not math.isfinite(c["value"]):
+            value = "none"
+        else:
+            value = f"{c['value']:.0f}" if unit == "UAVs" else f"{c['value']:.3f}"
         rel = ">=" if way == "min" else "<="
-        lines.append(f"  {name:<20} {value:>10} {unit:<4} (limit {rel} {c['limit']:g} {unit})  "
+        lines.append(f"  {name:<20} {value:>9} {unit:<4} (limit {rel} {c['limit']:g} {unit})  "
                      + ("pass" if c["pass"] else "FAIL"))
     return lines
 
