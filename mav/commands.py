@@ -3,18 +3,12 @@
 
 from __future__ import annotations
 
-import importlib
 from typing import Any
+
+from planner.cli import register_verbs
 
 VERB_MODULES = ("mav.export_cli", "mav.upload_cli")
 
 
 def register(sub: Any, bench: Any) -> None:
-    for name in VERB_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name != name:
-                raise
-            continue
-        module.register(sub, bench)
+    register_verbs(VERB_MODULES, sub, bench)

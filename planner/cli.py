@@ -11,6 +11,7 @@ import argparse
 import importlib
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 from planner.errors import InputError
 
@@ -25,20 +26,25 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="rendezvous", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    bench = sub.add_parser("bench", help="benchmarks (timings against the stated targets)")
-    bench_sub = bench.add_subparsers(dest="target", metavar="TARGET", parser_class=_Parser)
-    bench.set_defaults(func=lambda args: bench.print_help() or 2)
-    for name in COMMAND_MODULES:
+def register_verbs(module_names: Sequence[str], sub: Any, bench: Any) -> None:
+    """Import each module that exists and let it add its verbs (`register(sub, bench)`)."""
+    for name in module_names:
         try:
             module = importlib.import_module(name)
         except ModuleNotFoundError as exc:  # a package without verbs yet
             if exc.name != name:
                 raise
             continue
-        module.register(sub, bench_sub)
+        module.register(sub, bench)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="rendezvous", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    bench = sub.add_parser("bench", help="benchmarks (timings against the stated targets)")
+    bench_sub = bench.add_subparsers(dest="target", metavar="TARGET", parser_class=_Parser)
+    bench.set_defaults(func=lambda args: bench.print_help() or 2)
+    register_verbs(COMMAND_MODULES, sub, bench_sub)
     return parser
 
 
