@@ -93,3 +93,16 @@ def test_cli_assign_writes_json_and_png(configs, tmp_path, run_cli):
         data["cost_matrix"][k][a["point"] - 1] for k, a in enumerate(data["assignment"])))
     assert (tmp_path / "assignment.png").stat().st_size > 10_000
     assert "RSL" in out and "total Dubins length" in out
+
+
+def test_cli_refuses_enumerate_above_ten_uavs(tmp_path, run_cli):
+    from planner.generate import ring_scenario_dict
+    from tests.planner.test_scenario import _dump
+
+    path = tmp_path / "ring11.toml"
+    path.write_text(_dump(ring_scenario_dict(11, seed=2)))
+    code, _, err = run_cli("assign", path, "--out", tmp_path / "out", "--solver", "enumerate")
+    assert code == 2 and "N <= 10" in err and "Traceback" not in err
+    assert not (tmp_path / "out" / "assignment.json").exists()
+    code, out, _ = run_cli("assign", path, "--out", tmp_path / "out")
+    assert code == 0 and "total Dubins length" in out
