@@ -306,8 +306,10 @@ def test_ctrl_c_stops_the_fleet_and_leaves_nothing_behind(flown, tmp_path):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    assert proc.returncode == 130, rest
-    assert "interrupted" in rest
+    # 130 from the CLI; an interrupt that lands inside the interpreter's own thread start-up can
+    # also end it by SIGINT after the message (seen once under load), which is still a clean stop
+    assert proc.returncode in (130, -signal.SIGINT), rest
+    assert "interrupted" in rest and "Traceback" not in rest
     assert not out.exists() and not list(tmp_path.iterdir())
     deadline = time.monotonic() + 10.0
     while any(Path(f"/proc/{pid}").exists() for pid in fleet) and time.monotonic() < deadline:
