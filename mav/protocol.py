@@ -231,7 +231,7 @@ class MavlinkLink:
 
     def close(self) -> None:
         self._stop.set()
-        if self._thread is not None:
+        if self._thread is not None and self._thread.is_alive():  # open() may have been cut short
             self._thread.join(timeout=2.0)
         if self.conn is not None:
             try:

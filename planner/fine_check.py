@@ -62,10 +62,12 @@ class FineCheck:
             out.append(f"separation {self.separation_short:.2f} m short of the planned one (min "
                        f"{self.min_separation:.2f} m; UAVs {scenario.uavs[i].id} and "
                        f"{scenario.uavs[j].id} closest at t = {t:.2f} s)")
-        if self.min_clearance < -tol:
+        margin = scenario.limits.obstacle_margin
+        if self.min_clearance < margin - tol:
             i, o, t = self.clearance_at
-            out.append(f"UAV {scenario.uavs[i].id} {-self.min_clearance:.2f} m inside obstacle "
-                       f"{o + 1} at t = {t:.2f} s")
+            where = "inside" if self.min_clearance < 0 else "closer than the planned margin to"
+            out.append(f"UAV {scenario.uavs[i].id} {self.min_clearance:.2f} m from obstacle "
+                       f"{o + 1} ({where} it, margin {margin:g} m) at t = {t:.2f} s")
         for key, excess in self.bound_excess.items():
             if excess > BOUND_TOLERANCE[key]:
                 out.append(f"{key} limit exceeded by {excess:.3g} between the nodes")
@@ -184,7 +186,7 @@ def repair_margins(tr: Transcription, check: FineCheck, extra: float = 0.5, tol:
 
     if s.obstacles:
         clr = (np.linalg.norm(check.states[:, :, None, :2] - tr.obs_center[None, None], axis=-1)
-               - tr.obs_radius)  # (N, M, O)
+               - tr.obs_radius)  # (N, M, O), against the radius grown by the margin
         dips = _interval_dips(np.moveaxis(-clr, 1, -1), k_of, tr.K)  # (N, O, K)
         margin = np.moveaxis(tr.clearance.obstacle_repair, 1, -1)  # view (N, O, K+1)
         changed |= raise_nodes(margin, dips)

@@ -56,7 +56,8 @@ def ring_scenario_dict(n: int, seed: int = 0, obstacles: int = 0, ring_radius: f
         "final": {"altitude": 500.0, "speed": 30.0, "course": 0.0, "flight_path_angle": 0.0},
         "limits": {"altitude": [200.0, 800.0], "speed": [20.0, 40.0],
                    "flight_path_angle": [-30.0, 30.0], "accel_min": [-5.0, -5.0, -10.0],
-                   "accel_max": [10.0, 5.0, 5.0], "separation_margin": 0.0},
+                   "accel_max": [10.0, 5.0, 5.0], "separation_margin": 0.0,
+                   "obstacle_margin": 0.0},
         "obstacles": obs, "uavs": uavs,
     }
 

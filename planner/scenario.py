@@ -26,6 +26,9 @@ G = 9.80665  # standard gravity, m/s^2
 # measured tracking error on J3Cub plans (11-16 m of separation lost in calm air, see
 # shared/reference/jsbsim-j3cub.md). Scenarios that reproduce the paper set 0 explicitly.
 DEFAULT_SEPARATION_MARGIN = 15.0
+# The same for obstacles: UAVs inside the energy limits track the plan within 2-5 m (measured in
+# the SITL); the planner keeps this much clear of every obstacle unless a scenario says otherwise.
+DEFAULT_OBSTACLE_MARGIN = 10.0
 
 
 @dataclass(frozen=True)
@@ -134,6 +137,7 @@ class Limits:
     y: tuple[float, float] = (-math.inf, math.inf)
     energy_rate: EnergyRateLimits | None = None
     separation_margin: float = DEFAULT_SEPARATION_MARGIN  # m added to R when planning
+    obstacle_margin: float = DEFAULT_OBSTACLE_MARGIN  # m added to every obstacle radius when planning
     speed_headroom: float = 0.0  # m/s kept away from both speed limits when planning
 
     @property
@@ -174,7 +178,7 @@ class UAV:
 class SimConfig:
     airframe: str = "J3Cub"
     rate: float = 50.0  # Hz
-    wind: tuple[float, float] = (0.0, 0.0)  # north, east (m/s), what the SITL flies in
+    wind: tuple[float, float] | None = None  # north, east (m/s) the SITL flies in; None: [wind]
     turbulence: float = 0.0  # MIL-spec severity 0..7
     seed: int = 0
 
@@ -216,6 +220,11 @@ class Scenario:
         return self.rendezvous_time / self.intervals
 
     @property
+    def flight_wind(self) -> tuple[float, float]:
+        """The wind the SITL flies in: [sim] wind when given, else the planned [wind]."""
+        return self.sim.wind if self.sim.wind is not None else self.wind
+
+    @property
     def planning_separation(self) -> float:
         return self.separation + self.limits.separation_margin
 
@@ -250,7 +259,8 @@ class Scenario:
             "altitude": list(lim.altitude), "speed": list(lim.speed),
             "flight_path_angle": [deg(v) for v in lim.flight_path_angle],
             "accel_min": list(lim.accel_min), "accel_max": list(lim.accel_max),
-            "separation_margin": lim.separation_margin, "speed_headroom": lim.speed_headroom,
+            "separation_margin": lim.separation_margin, "obstacle_margin": lim.obstacle_margin,
+            "speed_headroom": lim.speed_headroom,
         }
         if math.isfinite(lim.x[0]) or math.isfinite(lim.x[1]):
             limits["x"] = list(lim.x)
@@ -294,8 +304,8 @@ class Scenario:
                       "course": deg(u.course), "flight_path_angle": deg(u.flight_path_angle)}
                      for u in self.uavs],
             "sim": {"airframe": self.sim.airframe, "rate": self.sim.rate,
-                    "wind": list(self.sim.wind), "turbulence": self.sim.turbulence,
-                    "seed": self.sim.seed},
+                    "turbulence": self.sim.turbulence, "seed": self.sim.seed,
+                    **({"wind": list(self.sim.wind)} if self.sim.wind is not None else {})},
             "verify": ver,
             "wind": {"velocity": list(self.wind)},
         }
@@ -392,6 +402,7 @@ def _limits(r: TableReader) -> Limits:
         y=r.interval("y") if r.has("y") else (-math.inf, math.inf),
         energy_rate=_energy_rate(r),
         separation_margin=r.number("separation_margin", DEFAULT_SEPARATION_MARGIN, minimum=0.0),
+        obstacle_margin=r.number("obstacle_margin", DEFAULT_OBSTACLE_MARGIN, minimum=0.0),
         speed_headroom=headroom,
     )
 
@@ -409,11 +420,11 @@ def _uav(r: TableReader) -> UAV:
 
 
 def _sim(r: TableReader) -> SimConfig:
-    w = r.vector("wind", 2, [0.0, 0.0], what="2 numbers [north, east] (m/s)")
+    w = r.vector("wind", 2, what="2 numbers [north, east] (m/s)") if r.has("wind") else None
     return SimConfig(airframe=r.string("airframe", "J3Cub"),
                      rate=r.number("rate", 50.0, minimum=10.0, maximum=1000.0),
-                     wind=(w[0], w[1]), turbulence=r.number("turbulence", 0.0, minimum=0.0,
-                                                            maximum=7.0),
+                     wind=(w[0], w[1]) if w is not None else None,
+                     turbulence=r.number("turbulence", 0.0, minimum=0.0, maximum=7.0),
                      seed=r.integer("seed", 0, minimum=0))
 
 

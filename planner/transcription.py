@@ -175,7 +175,9 @@ class Transcription:
         sep = required_separation(s, self.points)
         self.pair_need = sep[self.pairs[:, 0], self.pairs[:, 1]]  # (P,) planned separation
         self.obs_center = np.array([o.center for o in s.obstacles], dtype=float).reshape(-1, 2)
-        self.obs_radius = np.array([o.radius for o in s.obstacles], dtype=float)
+        # every obstacle grows by the scenario's tracking margin
+        self.obs_radius = np.array([o.radius for o in s.obstacles], dtype=float) \
+            + s.limits.obstacle_margin
         self.n_obs = len(self.obs_radius)
         self.energy = s.limits.energy_rate
         self.du = np.maximum(np.abs(s.limits.u_min), np.abs(s.limits.u_max))

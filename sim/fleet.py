@@ -97,7 +97,7 @@ def build_vehicle(scenario: Scenario, index: int, wind: tuple[float, float] | No
     frame = LocalFrame(*home)
     ac = Aircraft(sim.airframe, dt, source=scenario.source)
     lat, lon, alt = frame.to_geodetic(*uav.position)
-    w = sim.wind if wind is None else wind
+    w = scenario.flight_wind if wind is None else wind
     try:
         trimmed = ac.start(lat, lon, alt, uav.speed, uav.course, uav.flight_path_angle, w,
                            terrain=scenario.origin.alt)  # the ground is at home's altitude

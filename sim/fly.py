@@ -236,7 +236,7 @@ def _run(scenario: Scenario, plan: Plan, o: FlyOptions, tmp: Path, wall: dict[st
     planned = planned_track(plan, 1.0 / log.rate)
     sim = scenario.sim
     flight = {"airframe": sim.airframe,
-              "wind_mps": list(o.wind if o.wind is not None else sim.wind),
+              "wind_mps": list(o.wind if o.wind is not None else scenario.flight_wind),
               "turbulence": o.turbulence if o.turbulence is not None else sim.turbulence,
               "planned_wind_mps": list(plan.scenario.wind), "seed": sim.seed,
               "stopped": "finished" if status.reason == "finished" else "timeout",
