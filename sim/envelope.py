@@ -31,7 +31,7 @@ import numpy as np
 from planner.errors import InputError
 from planner.progress import Progress
 from sim.aircraft import G_ACCEL, Aircraft, SimError, resolve_airframe
-from sim.envelope_flight import EnergyRun, HoldGains, TrimPoint, fly_energy_run, trim_point
+from sim.envelope_flight import EnergyRun, HoldGains, TrimPoint, fly_energy_run, quiet_jsbsim, trim_point
 
 DEFAULT_ALTITUDE = 500.0  # m above sea level
 DEFAULT_LATERAL = (0.0, 5.0)  # m/s^2: wings level and a coordinated 27 deg turn
@@ -163,7 +163,9 @@ class _Sim:
         self.seconds = 0.0
 
     def _reload(self) -> None:
-        self.fdm = Aircraft(self.airframe, self.dt).fdm
+        with quiet_jsbsim():
+            old, self.fdm = self.fdm, Aircraft(self.airframe, self.dt).fdm
+            del old
         self.reloads += 1
 
     def trim(self, altitude: float, speed: float, bank: float = 0.0, gamma: float = 0.0) -> TrimPoint | None:

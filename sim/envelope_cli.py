@@ -11,10 +11,10 @@ above sea level, default 500; the SITL flies a scenario at its origin's altitude
 configs at h = 500 m over an origin at 488 m fly at 988 m), the bank limit, the sustained
 energy-rate table at full throttle and idle over the --speeds grid (m/s; default round speeds
 inside the trim band) and the --lateral grid (|u2| m/s^2, default 0 5), and climb and sink at the
-planning speed. Prints the
-TOML snippet for a scenario's [limits] (speed, flight_path_angle, accel_min/accel_max and the
-[limits.energy_rate] table), or with --out writes it to FILE together with FILE.json (every
-measurement and its conditions) and FILE.png (the table and the bank limit). Progress on stderr.
+planning speed. Prints the TOML snippet for a scenario's [limits] (speed, flight_path_angle,
+accel_min/accel_max and the [limits.energy_rate] table; sim.envelope_io.merge_limits puts it into
+a scenario file), or with --out writes it to FILE together with FILE.json (every measurement and
+its conditions) and FILE.png (the table and the bank limit). Progress on stderr.
 Bad input (unknown airframe, speeds outside the trim band) is one line and exit status 2.
 """
 

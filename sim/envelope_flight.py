@@ -14,7 +14,9 @@ radians.
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -92,6 +94,37 @@ _READ = ("velocities/vt-fps", "attitude/phi-rad", "attitude/theta-rad", "velocit
 _WRITE = ("fcs/aileron-cmd-norm", "fcs/elevator-cmd-norm", "fcs/rudder-cmd-norm", "fcs/throttle-cmd-norm")
 
 
+@contextlib.contextmanager
+def quiet_jsbsim() -> Iterator[None]:
+    """No JSBSim console output inside: its log records (failed-trim diagnostics go through
+    jsbsim's logger, which writes to Python's stdout) and C-level stdout."""
+    import jsbsim
+
+    class _Drop(jsbsim.FGLogger):
+        def set_level(self, level) -> None:  # noqa: ANN001
+            pass
+
+        def file_location(self, filename: str, line: int) -> None:
+            pass
+
+        def message(self, message: str) -> None:
+            pass
+
+        def format(self, format) -> None:  # noqa: ANN001, A002
+            pass
+
+        def flush(self) -> None:
+            pass
+
+    old = jsbsim.get_logger()
+    jsbsim.set_logger(_Drop())
+    try:
+        with quiet_stdout():
+            yield
+    finally:
+        jsbsim.set_logger(old)
+
+
 def _set_ic(fdm, altitude: float, speed: float, bank: float, gamma: float) -> None:  # noqa: ANN001
     fdm["ic/terrain-elevation-ft"] = 0.0
     fdm["ic/lat-geod-deg"] = 0.0
@@ -124,7 +157,7 @@ def trim_point(fdm, altitude: float, speed: float, bank: float = 0.0,  # noqa: A
     fdm["propulsion/set-running"] = -1
     fdm.run()
     try:
-        with quiet_stdout():
+        with quiet_jsbsim():
             fdm["simulation/do_simple_trim"] = TRIM_TURN if abs(bank) > 1e-6 else TRIM_FULL
     except jsbsim.TrimFailureError:
         return None
