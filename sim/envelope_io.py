@@ -14,6 +14,7 @@ import math
 import re
 import shutil
 import tempfile
+import textwrap
 import tomllib
 from dataclasses import asdict
 from pathlib import Path
@@ -57,13 +58,14 @@ def envelope_toml(env: Envelope) -> str:
         f"{math.degrees(b.bank):.1f} deg ({b.limited_by}), {b.lateral:.1f} m/s^2 lateral",
         f"# at {c.speed:g} m/s: full-throttle climb {math.degrees(c.climb_gamma):.2f} deg "
         f"({c.climb_rate:.2f} m/s), idle descent {math.degrees(-c.sink_gamma):.2f} deg "
-        f"({c.sink_rate:.2f} m/s); |u2| <= {s.safe_lateral:g} m/s^2 is a {s.safe_bank_deg:.1f} deg bank",
+        f"({c.sink_rate:.2f} m/s)",
+        f"# |u2| <= {s.safe_lateral:g} m/s^2 is a {s.safe_bank_deg:.1f} deg bank",
     ]
-    for v, why in env.dropped:
-        lines.append(f"# left out {v:g} m/s: {why}")
-    for cell in env.cells:
-        if cell.note and cell.run is not None and cell.speed in env.speeds:
-            lines.append(f"# {cell.which} at {cell.speed:g} m/s, lateral {cell.lateral:g}: {cell.note}")
+    notes = [f"left out {v:g} m/s: {why}" for v, why in env.dropped]
+    notes += [f"{cell.which} at {cell.speed:g} m/s, lateral {cell.lateral:g}: {cell.note}"
+              for cell in env.cells if cell.note and cell.run is not None and cell.speed in env.speeds]
+    for note in notes:
+        lines += ["# " + part for part in textwrap.wrap(note, 96, subsequent_indent="  ")]
     lines += [
         "# Paste into the scenario's [limits] in place of its speed, flight_path_angle, accel_min and",
         "# accel_max; the [limits.energy_rate] table goes after the [limits] keys.",
