@@ -74,6 +74,9 @@ def register(sub: Any, bench: Any) -> None:
     b.add_argument("--no-demo", action="store_true", help="skip timing the demo")
     b.add_argument("--out", type=Path, default=Path("out/bench-fly"), metavar="DIR")
     b.set_defaults(func=cmd_bench_fly)
+    from sim.bench_airframe import register_bench
+
+    register_bench(bench)
 
 
 def _print_result(result: Any) -> None:
