@@ -14,15 +14,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not v > 0 or v != v or v == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return v
+from planner.cliargs import positive
 
 
 def register(sub: Any, bench: Any) -> None:
@@ -37,9 +29,9 @@ def register(sub: Any, bench: Any) -> None:
     p.add_argument("--fence", action="store_true", help="obstacles as exclusion circles (.plan, .json)")
     p.add_argument("--fence-zone", action="store_true",
                    help="also the rendezvous zone as an inclusion circle")
-    p.add_argument("--max-error", type=_positive, default=None, metavar="M",
+    p.add_argument("--max-error", type=positive, default=None, metavar="M",
                    help="drop nodes while the cross-track error stays within M metres")
-    p.add_argument("--max-time-error", type=_positive, default=0.5, metavar="S",
+    p.add_argument("--max-time-error", type=positive, default=0.5, metavar="S",
                    help="timing bound (s) used with --max-error (default 0.5)")
     p.add_argument("--no-plot", action="store_true", help="do not write missions.png")
     p.set_defaults(func=cmd_export)

@@ -24,6 +24,9 @@ CMD_DO_CHANGE_SPEED = 178
 CMD_NAV_FENCE_CIRCLE_INCLUSION = 5003
 CMD_NAV_FENCE_CIRCLE_EXCLUSION = 5004
 
+# The autopilot flavours missions are built for (`--autopilot`)
+AUTOPILOTS = ("ardupilot", "px4", "generic")
+
 # MAV_MISSION_TYPE
 MISSION_TYPE_MISSION = 0
 MISSION_TYPE_FENCE = 1

@@ -58,6 +58,7 @@ from mav.geodesy import (
     local_to_geodetic,
 )
 from mav.items import (
+    AUTOPILOTS,
     CMD_DO_CHANGE_SPEED,
     CMD_NAV_LOITER_UNLIM,
     CMD_NAV_WAYPOINT,
@@ -70,7 +71,6 @@ from mav.items import (
 )
 from planner.plan_io import Plan
 
-AUTOPILOTS = ("ardupilot", "px4", "generic")
 AHEAD_TIMES = (30.0, 20.0, 10.0)  # s, tried in this order when MissionOptions.ahead_time is None
 ALTITUDES = ("relative", "amsl")
 

@@ -25,17 +25,8 @@ import threading
 from pathlib import Path
 from typing import Any
 
-AUTOPILOT_CHOICES = ("ardupilot", "px4", "generic")
-
-
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not v > 0 or v != v or v == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return v
+from mav.items import AUTOPILOTS
+from planner.cliargs import positive
 
 
 def _signing_args(p: Any) -> None:
@@ -50,16 +41,16 @@ def register(sub: Any, bench: Any) -> None:
     p.add_argument("plan", type=Path, metavar="DIR/plan.json", help="a plan.json (or its folder)")
     p.add_argument("--vehicles", type=Path, required=True, metavar="vehicles.toml")
     p.add_argument("--backend", choices=("pymavlink", "mavsdk"), default="pymavlink")
-    p.add_argument("--autopilot", choices=AUTOPILOT_CHOICES, default=None,
+    p.add_argument("--autopilot", choices=AUTOPILOTS, default=None,
                    help="mission flavour (default: the vehicles file's, else from the HEARTBEAT)")
     p.add_argument("--fence", action="store_true", help="also upload the obstacles as a geofence")
     p.add_argument("--fence-zone", action="store_true", help="with --fence: the zone as an inclusion circle")
     p.add_argument("--start", action="store_true", help="arm where needed and start all missions together")
-    p.add_argument("--timeout", type=_positive, default=10.0, metavar="S",
+    p.add_argument("--timeout", type=positive, default=10.0, metavar="S",
                    help="discovery timeout per vehicle (default 10 s); transfers use the protocol's")
-    p.add_argument("--arm-timeout", type=_positive, default=30.0, metavar="S")
+    p.add_argument("--arm-timeout", type=positive, default=30.0, metavar="S")
     p.add_argument("--altitude", choices=("relative", "amsl"), default="relative")
-    p.add_argument("--max-error", type=_positive, default=None, metavar="M",
+    p.add_argument("--max-error", type=positive, default=None, metavar="M",
                    help="drop nodes while the cross-track error stays within M metres")
     p.add_argument("--force", action="store_true", help="upload a plan that is not converged")
     p.add_argument("--quiet", action="store_true", help="no progress line")
@@ -76,9 +67,9 @@ def register(sub: Any, bench: Any) -> None:
     d.add_argument("--out", type=Path, required=True, metavar="FILE")
     d.add_argument("--fence", action="store_true", help="also download the geofence (qgc, json)")
     d.add_argument("--backend", choices=("pymavlink", "mavsdk"), default="pymavlink")
-    d.add_argument("--autopilot", choices=AUTOPILOT_CHOICES, default=None,
+    d.add_argument("--autopilot", choices=AUTOPILOTS, default=None,
                    help="recorded in the file (default: from the HEARTBEAT)")
-    d.add_argument("--timeout", type=_positive, default=10.0, metavar="S")
+    d.add_argument("--timeout", type=positive, default=10.0, metavar="S")
     _signing_args(d)
     d.set_defaults(func=cmd_download)
 
@@ -87,7 +78,7 @@ def register(sub: Any, bench: Any) -> None:
     b.add_argument("--plan", type=Path, default=None, metavar="plan.json",
                    help="default: the Dubins guess plan of configs/paper-v.toml")
     b.add_argument("--scenario", type=Path, default=Path("configs/paper-v.toml"))
-    b.add_argument("--autopilot", choices=AUTOPILOT_CHOICES, default="ardupilot")
+    b.add_argument("--autopilot", choices=AUTOPILOTS, default="ardupilot")
     b.add_argument("--loss", type=float, default=0.2)
     b.add_argument("--repeats", type=int, default=3)
     b.add_argument("--backends", nargs="+", choices=("pymavlink", "mavsdk"), default=["pymavlink"])

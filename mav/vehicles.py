@@ -25,12 +25,11 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
+from mav.items import AUTOPILOTS
 from mav.links import Link, LinkError, parse_link
 from planner.errors import InputError, ScenarioError
 from planner.output import write_text_atomic
 from planner.tomlreader import TableReader
-
-AUTOPILOT_CHOICES = ("ardupilot", "px4", "generic")
 
 
 class VehiclesError(InputError):
@@ -67,7 +66,7 @@ def _vehicle(r: TableReader) -> Vehicle:
                                                      "is a network link)")
     system_id = r.integer("system_id", minimum=1, maximum=255)
     component_id = r.integer("component_id", 1, minimum=1, maximum=255)
-    autopilot = r.string("autopilot", None, choices=AUTOPILOT_CHOICES) if r.has("autopilot") else None
+    autopilot = r.string("autopilot", None, choices=AUTOPILOTS) if r.has("autopilot") else None
     name = r.string("name", None) if r.has("name") else None
     return Vehicle(uav=uav, connection=connection, link=link, system_id=system_id,
                    component_id=component_id, autopilot=autopilot, name=name)

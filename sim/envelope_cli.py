@@ -25,44 +25,26 @@ import sys
 from pathlib import Path
 from typing import Any
 
-
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not 0.0 < v < float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
-    return v
-
-
-def _nonnegative(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not 0.0 <= v < float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
-    return v
+from planner.cliargs import nonnegative, positive
 
 
 def _add_measurement_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--altitude", type=_nonnegative, default=500.0, metavar="M",
+    p.add_argument("--altitude", type=nonnegative, default=500.0, metavar="M",
                    help="altitude of the measurements, m above sea level (default 500; a scenario "
                         "flies at its origin's altitude + h)")
-    p.add_argument("--speeds", type=_positive, nargs="+", default=None, metavar="V",
+    p.add_argument("--speeds", type=positive, nargs="+", default=None, metavar="V",
                    help="airspeed grid of the energy-rate table, m/s (default: round speeds inside "
                         "the level trim band, 20 25 30 35 40 for the J3Cub)")
-    p.add_argument("--lateral", type=_nonnegative, nargs="+", default=[0.0, 5.0], metavar="A",
+    p.add_argument("--lateral", type=nonnegative, nargs="+", default=[0.0, 5.0], metavar="A",
                    help="|lateral acceleration| grid, m/s^2 (default 0 5: wings level and a "
                         "coordinated 27 deg turn); the largest is the suggested |u2| limit")
-    p.add_argument("--planning-speed", type=_positive, default=None, metavar="V",
+    p.add_argument("--planning-speed", type=positive, default=None, metavar="V",
                    help="airspeed of the climb and sink figures (default: the middle grid speed)")
-    p.add_argument("--rate", type=_positive, default=50.0, metavar="HZ",
+    p.add_argument("--rate", type=positive, default=50.0, metavar="HZ",
                    help="JSBSim integration rate (default 50 Hz, as the SITL)")
-    p.add_argument("--settle", type=_positive, default=20.0, metavar="S",
+    p.add_argument("--settle", type=positive, default=20.0, metavar="S",
                    help="seconds after the throttle step before the measuring window (default 20)")
-    p.add_argument("--window", type=_positive, default=20.0, metavar="S",
+    p.add_argument("--window", type=positive, default=20.0, metavar="S",
                    help="length of the measuring window, s (default 20)")
     p.add_argument("--no-trim-check", action="store_true",
                    help="skip the steady-state check of each cell by trim (faster for airframes whose "

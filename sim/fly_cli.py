@@ -20,28 +20,21 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from mav.items import AUTOPILOTS
+from planner.cliargs import number
+
 ROOT = Path(__file__).resolve().parents[1]
 DEMO_SCENARIO = ROOT / "configs" / "paper-v-j3cub.toml"
 DEMO_OUT = Path("out/demo")
-AUTOPILOT_CHOICES = ("ardupilot", "px4", "generic")
-
-
-def _severity(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not 0.0 <= v <= 7.0:
-        raise argparse.ArgumentTypeError(f"expected a MIL-spec severity 0..7, got {text!r}")
-    return v
+SEVERITY = number(0.0, 7.0, what="a MIL-spec severity 0..7")
 
 
 def _flight_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--wind", type=float, nargs=2, default=None, metavar=("N", "E"),
                    help="wind north/east (m/s) for the flight only (default: the scenario's [sim] wind)")
-    p.add_argument("--turbulence", type=_severity, default=None, metavar="S",
+    p.add_argument("--turbulence", type=SEVERITY, default=None, metavar="S",
                    help="MIL-spec turbulence severity 0..7 for the flight (default: [sim] turbulence)")
-    p.add_argument("--autopilot", choices=AUTOPILOT_CHOICES, default="ardupilot",
+    p.add_argument("--autopilot", choices=AUTOPILOTS, default="ardupilot",
                    help="what the SITL vehicles announce and the missions are built for")
     p.add_argument("--backend", choices=("pymavlink", "mavsdk"), default="pymavlink",
                    help="upload client (default pymavlink)")

@@ -19,47 +19,30 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-AUTOPILOT_CHOICES = ("ardupilot", "px4", "generic")
+from mav.items import AUTOPILOTS
+from planner.cliargs import nonnegative, number
 
-
-def _nonnegative(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not v >= 0 or v == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
-    return v
-
-
-def _port(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a UDP port number, got {text!r}") from None
-    if not 1024 <= v <= 65535:
-        raise argparse.ArgumentTypeError(f"expected a UDP port in 1024..65535, got {v}")
-    return v
+PORT = number(1024, 65535, what="a UDP port in 1024..65535", integer=True)
 
 
 def register(sub: Any, bench: Any) -> None:
     p = sub.add_parser("sitl", help="run the scenario's UAVs as SITL vehicles (JSBSim + MAVLink)")
     p.add_argument("scenario", type=Path, metavar="SCENARIO.toml")
-    p.add_argument("--base-port", type=_port, default=14560, metavar="PORT",
+    p.add_argument("--base-port", type=PORT, default=14560, metavar="PORT",
                    help="UDP port of the first vehicle; vehicle k listens on PORT + k - 1 (default 14560)")
-    p.add_argument("--speed", type=_nonnegative, default=1.0, metavar="X",
+    p.add_argument("--speed", type=nonnegative, default=1.0, metavar="X",
                    help="real-time factor (default 1; 0 = as fast as possible)")
     p.add_argument("--vehicles", type=Path, default=Path("sitl-vehicles.toml"), metavar="FILE",
                    help="vehicles file to write for `rendezvous upload` (default sitl-vehicles.toml)")
     p.add_argument("--hold", action="store_true",
                    help="keep the clock at t = 0 until every vehicle has been started")
-    p.add_argument("--duration", type=_nonnegative, default=None, metavar="S",
+    p.add_argument("--duration", type=nonnegative, default=None, metavar="S",
                    help="stop after S simulated seconds (default: run until Ctrl-C)")
     p.add_argument("--wind", type=float, nargs=2, default=None, metavar=("N", "E"),
                    help="wind north/east in m/s (default: the scenario's [sim] wind)")
-    p.add_argument("--turbulence", type=_nonnegative, default=None, metavar="S",
+    p.add_argument("--turbulence", type=nonnegative, default=None, metavar="S",
                    help="MIL-spec severity 0..7 (default: the scenario's [sim] turbulence)")
-    p.add_argument("--autopilot", choices=AUTOPILOT_CHOICES, default="ardupilot",
+    p.add_argument("--autopilot", choices=AUTOPILOTS, default="ardupilot",
                    help="what the vehicles announce (default ardupilot: ArduPlane modes)")
     p.add_argument("--log", type=Path, default=None, metavar="FILE.csv",
                    help="write the flight log (flight.csv columns) and a picture (FILE.png) when it stops")
@@ -68,7 +51,7 @@ def register(sub: Any, bench: Any) -> None:
     b = bench.add_parser("sitl", help="real-time factor of 7 aircraft flying 80 s with MAVLink serviced")
     b.add_argument("--scenario", type=Path, default=None, metavar="SCENARIO.toml",
                    help="default: configs/paper-v-j3cub.toml")
-    b.add_argument("--seconds", type=_nonnegative, default=80.0, metavar="S")
+    b.add_argument("--seconds", type=nonnegative, default=80.0, metavar="S")
     b.add_argument("--out", type=Path, default=None, metavar="DIR", help="also write DIR/bench_sitl.json")
     b.set_defaults(func=cmd_bench_sitl)
 
