@@ -39,9 +39,9 @@ PAPER_TRUST0 = (2000.0, 2000.0, 200.0, 20.0, 2 * np.pi, np.pi)
 class ScpOptions:
     trust_rule: str = "paper"
     trust0: tuple[float, ...] = PAPER_TRUST0
-    eps: tuple[float, ...] = (1.0, 1.0, 0.5, 0.1, 3e-3, 3e-3)  # (34), per state component
+    eps: tuple[float, ...] = (2.0, 2.0, 1.0, 0.2, 5e-3, 5e-3)  # (34), per state component
     phase1_eps_factor: float = 20.0  # phase 1 only shapes the nominal for phase 2
-    defect_tol: float = 1e-5  # max |defect| / STATE_SCALE (1 cm of position)
+    defect_tol: float = 5e-5  # max |defect| / STATE_SCALE (5 cm of position)
     violation_tol: float = 0.05  # m (obstacles, separation), and m/s, rad for bounds
     energy_tol: float = 1e-3  # m/s^2
     max_iterations: int = 60

@@ -39,6 +39,7 @@ STATE_SCALE = np.array([1000.0, 1000.0, 100.0, 10.0, 1.0, 0.1])
 FORMATION_SCALE = 1000.0
 AVOID_SLACK_SCALE = 10.0  # m per unit of obstacle / separation slack (soft form)
 ENERGY_SLACK_SCALE = 0.1  # m/s^2 per unit of energy-rate slack (soft form)
+ENERGY_KINK_MARGIN = 0.01  # m/s^2 kept inside the energy-rate band at every node
 
 
 @dataclass(frozen=True)
@@ -423,7 +424,8 @@ class Transcription:
             V = S[..., 3]
             du3 = np.abs(np.diff(U[..., 2], axis=-1))
             curv = du3 / (self.h * V[:, :-1]) + np.abs(U[:, :-1, 0] * U[:, :-1, 2]) / V[:, :-1] ** 2
-            dev = G * curv * self.h ** 2 / 8.0  # (N, K) per interval
+            # plus 0.01 m/s^2 for the table's own kinks in speed and turn rate between nodes
+            dev = G * curv * self.h ** 2 / 8.0 + ENERGY_KINK_MARGIN  # (N, K) per interval
             energy[:, :-1] = dev
             energy[:, 1:] = np.maximum(energy[:, 1:], dev)
         return obs, pairs, energy
