@@ -25,18 +25,14 @@ DISCRETIZATIONS = ("foh", "trapezoid")
 def f(s: np.ndarray, u: np.ndarray, wind: np.ndarray | None = None) -> np.ndarray:
     """ds/dt (..., 6) for states (..., 6) and controls (..., 3)."""
     V, chi, gam = s[..., 3], s[..., 4], s[..., 5]
-    cg, sg, cc, sc = np.cos(gam), np.sin(gam), np.cos(chi), np.sin(chi)
-    out = np.empty(np.broadcast_shapes(s.shape, u.shape[:-1] + (6,)), dtype=np.result_type(s, u))
-    out[..., 0] = V * cg * cc
-    out[..., 1] = V * cg * sc
+    vcg = V * np.cos(gam)
+    dx = vcg * np.cos(chi)
+    dy = vcg * np.sin(chi)
     if wind is not None:
-        out[..., 0] += wind[0]
-        out[..., 1] += wind[1]
-    out[..., 2] = V * sg
-    out[..., 3] = u[..., 0]
-    out[..., 4] = u[..., 1] / (V * cg)
-    out[..., 5] = u[..., 2] / V
-    return out
+        dx = dx + wind[0]
+        dy = dy + wind[1]
+    dV = np.broadcast_to(u[..., 0], V.shape)
+    return np.stack((dx, dy, V * np.sin(gam), dV, u[..., 1] / vcg, u[..., 2] / V), axis=-1)
 
 
 def jacobians(s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -140,17 +136,27 @@ def integrate_foh(s0: np.ndarray, controls: np.ndarray, t: np.ndarray, dt: float
     """
     h = np.diff(t)
     n_sub = np.maximum(1, np.ceil(h / dt - 1e-9).astype(int))
-    times = [t[:1]]
-    states = [np.asarray(s0, dtype=float)[..., None, :]]
-    x = np.asarray(s0, dtype=float)
+    total = int(n_sub.sum()) + 1
+    x = np.array(s0, dtype=float)
+    states = np.empty(x.shape[:-1] + (total, 6))
+    times = np.empty(total)
+    states[..., 0, :] = x
+    times[0] = t[0]
+    m = 1
     for k in range(len(h)):
-        m = int(n_sub[k])
-        sub = h[k] / m
+        n = int(n_sub[k])
+        sub = h[k] / n
         u0 = controls[..., k, :]
-        u1 = controls[..., k + 1, :]
-        for n in range(m):
-            x = foh_flow(x, u0 + n / m * (u1 - u0), u0 + (n + 1) / m * (u1 - u0), sub, 1, wind,
-                         sensitivities=False)[0]
-            states.append(x[..., None, :])
-        times.append(t[k] + sub * np.arange(1, m + 1))
-    return np.concatenate(times), np.concatenate(states, axis=-2)
+        du = (controls[..., k + 1, :] - u0) / n
+        for j in range(n):
+            ua, ub = u0 + j * du, u0 + (j + 1) * du
+            um = 0.5 * (ua + ub)
+            k1 = f(x, ua, wind)
+            k2 = f(x + 0.5 * sub * k1, um, wind)
+            k3 = f(x + 0.5 * sub * k2, um, wind)
+            k4 = f(x + sub * k3, ub, wind)
+            x = x + sub / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            states[..., m, :] = x
+            times[m] = t[k] + sub * (j + 1)
+            m += 1
+    return times, states
