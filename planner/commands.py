@@ -213,11 +213,14 @@ def cmd_plan(args: argparse.Namespace) -> int:
     write_plan_outputs(plan, args.out)
     print(plan_summary(plan))
     written = [args.out / "plan.json", args.out / "plan.png"]
-    if args.export:
+    if args.export and not plan.converged:
+        print(f"missions not exported: the plan is {plan.status} (export it anyway with "
+              f"`rendezvous export {args.out / 'plan.json'} --force`)")
+    elif args.export:
         from mav.export import export_plan
 
         for fmt in args.export:
-            written += export_plan(plan, args.out, fmt, args.autopilot, force=True,
+            written += export_plan(plan, args.out, fmt, args.autopilot,
                                    source=str(args.out / "plan.json"))
     print("wrote " + ", ".join(str(p) for p in written[:4])
           + (f" and {len(written) - 4} more" if len(written) > 4 else ""))
