@@ -45,7 +45,7 @@ from mav.items import (
     MISSION_TYPE_MISSION,
     MissionItem,
 )
-from planner.errors import InputError, PlanError
+from planner.errors import InputError, PlanError, read_text
 
 MISSION_FORMAT = "rendezvous.mission/1"
 FORMATS = {"qgc": ".plan", "wpl": ".waypoints", "json": ".mission.json"}
@@ -168,11 +168,9 @@ def _need(obj: Any, key: str, kind: type | tuple[type, ...], source: str, where:
 
 
 def _load_json(path: Path) -> Any:
+    text = read_text(path, MissionFileError)
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise MissionFileError(path, None, f"cannot read the file ({getattr(exc, 'strerror', None) or exc})"
-                               ) from None
+        return json.loads(text)
     except json.JSONDecodeError as exc:
         raise MissionFileError(path, None, f"not valid JSON: {exc}") from None
 
@@ -284,11 +282,7 @@ def read_wpl(path: str | Path, home: tuple[float, float, float] | None = None) -
     """A QGC WPL 110 file; home is the given one, else ArduPilot's line 0 (see `ardupilot_home`)."""
     p = Path(path)
     src = str(p)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise MissionFileError(src, None, f"cannot read the file ({getattr(exc, 'strerror', None) or exc})"
-                               ) from None
+    text = read_text(p, MissionFileError)
     lines = text.splitlines()
     if not lines or lines[0].strip() != WPL_HEADER:
         raise MissionFileError(src, "line 1", f"expected the header {WPL_HEADER!r}")
@@ -424,6 +418,17 @@ def read_mission_file(path: str | Path, home: tuple[float, float, float] | None 
 
 # ------------------------------------------------------------------------------------------------
 # export of a plan
+
+
+def load_exportable_plan(path: str | Path, force: bool = False) -> Any:
+    """`load_plan` (a folder means its plan.json) and `check_exportable`, as the verbs need."""
+    from planner.plan_io import load_plan
+
+    p = Path(path)
+    p = p / "plan.json" if p.is_dir() else p
+    plan = load_plan(p)
+    check_exportable(plan, force, p)
+    return plan
 
 
 def check_exportable(plan: Any, force: bool = False, source: str | Path | None = None) -> None:

@@ -55,14 +55,12 @@ def summary_table(plan: Any, missions: dict[int, Any], names: dict[int, str]) ->
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from mav.export import FORMATS, check_exportable, write_missions
+    from mav.export import FORMATS, load_exportable_plan, write_missions
     from mav.mission import MissionOptions, build_missions
     from planner.errors import PlanError
-    from planner.plan_io import load_plan
 
     path = args.plan / "plan.json" if args.plan.is_dir() else args.plan
-    plan = load_plan(path)
-    check_exportable(plan, args.force, path)
+    plan = load_exportable_plan(path, args.force)
     options = MissionOptions(autopilot=args.autopilot, altitude=args.altitude,
                              max_error=args.max_error, max_time_error=args.max_time_error)
     try:

@@ -111,18 +111,16 @@ def report_table(reports: list[Any]) -> str:
 def cmd_upload(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from mav.export import check_exportable
+    from mav.export import load_exportable_plan
     from mav.fence import fence_items
     from mav.mission import MissionOptions, timed_mission
     from mav.upload import Missions, UploadJob, upload_all
     from mav.vehicles import VehiclesError, find_vehicle, load_vehicles
     from planner.errors import PlanError
-    from planner.plan_io import load_plan
     from planner.progress import Progress
 
     path = args.plan / "plan.json" if args.plan.is_dir() else args.plan
-    plan = load_plan(path)
-    check_exportable(plan, args.force, path)
+    plan = load_exportable_plan(path, args.force)
     vehicles = load_vehicles(args.vehicles)
     signing = _signing(args)
     if signing is not None and args.backend == "mavsdk":

@@ -29,3 +29,14 @@ class ScenarioError(InputError):
 
 class PlanError(InputError):
     """A plan.json is of another format, not converged, or inconsistent."""
+
+
+def read_text(path: str | Path, error: type[InputError] = InputError) -> str:
+    """A UTF-8 text file's contents, or `error` naming the file and why it cannot be read."""
+    p = Path(path)
+    try:
+        return p.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise error(p, None, "expected a UTF-8 text file") from None
+    except OSError as exc:
+        raise error(p, None, f"cannot read the file ({exc.strerror or exc})") from None

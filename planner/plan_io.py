@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from planner.errors import PlanError, ScenarioError
+from planner.errors import PlanError, ScenarioError, read_text
 from planner.output import write_json
 from planner.scenario import Scenario, scenario_from_dict
 
@@ -167,12 +167,11 @@ def plan_from_json(data: Any, source: str = "<plan>") -> Plan:
 
 
 def load_plan(path: str | Path) -> Plan:
+    """Read and validate a plan.json; a folder means the plan.json inside it."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise PlanError(p, None, f"cannot read the file ({getattr(exc, 'strerror', None) or exc})"
-                        ) from None
+    if p.is_dir():
+        p = p / "plan.json"
+    text = read_text(p, PlanError)
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from planner.errors import ScenarioError
+from planner.errors import ScenarioError, read_text
 from planner.formation import SHAPES, enclosing_circle, named_offsets
 from planner.tomlreader import TableReader
 
@@ -542,14 +542,9 @@ def _within(r: TableReader, key: str, value: float, bounds: tuple[float, float],
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario TOML file."""
     p = Path(path)
+    text = read_text(p, ScenarioError)
     try:
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise ScenarioError(p, None, f"cannot read the file ({exc.strerror or exc})") from None
-    try:
-        data = tomllib.loads(raw.decode("utf-8"))
-    except UnicodeDecodeError:
-        raise ScenarioError(p, None, "expected a UTF-8 TOML file") from None
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(p, None, f"not valid TOML: {exc}") from None
     return scenario_from_dict(data, p)
