@@ -90,7 +90,11 @@ def _max(a: np.ndarray) -> float:
 
 def violation_summary(tr: Transcription, nom: Nominal, avoid: Avoid = ALL_AVOIDANCE
                       ) -> dict[str, float]:
-    v = tr.violations(nom, avoid)
+    return summarize(tr.violations(nom, avoid))
+
+
+def summarize(v: dict[str, np.ndarray]) -> dict[str, float]:
+    """The largest violation of each kind (defects also scaled, and in metres of position)."""
     out = {"defect": _max(v["defect"] / STATE_SCALE), "defect_position_m":
            _max(v["defect"][..., :3]), "state": _max(v["state"]), "control": _max(v["control"])}
     for key in ("obstacle", "separation", "energy"):
@@ -146,10 +150,13 @@ def solve_scp(tr: Transcription, initial: Nominal, options: ScpOptions | None = 
         phase = st.phase
         avoid = phase_avoidance(phase, o)
         form = tr
+        tr.refresh_margins(st.nominal, st.trust)
+        v_nom = tr.violations(st.nominal, avoid)
+        j_old = tr.merit(st.nominal, avoid, v_nom)
         # the hard form first, unless the nominal breaks an avoidance constraint by more than
         # the trust region can mend (then the hard subproblem would be infeasible)
-        v_nom = violation_summary(tr, st.nominal, avoid)
-        worst = max(v_nom.get("obstacle", 0.0), 0.5 * v_nom.get("separation", 0.0))
+        s_nom = summarize(v_nom)
+        worst = max(s_nom.get("obstacle", 0.0), 0.5 * s_nom.get("separation", 0.0))
         if not tr.options.soft and worst > 0.5 * float(np.hypot(st.trust[0], st.trust[1])):
             soft_tr = soft_tr or tr.soft_twin()
             form = soft_tr
@@ -182,12 +189,12 @@ def solve_scp(tr: Transcription, initial: Nominal, options: ScpOptions | None = 
         assert res.z is not None
         cand = form.unpack(res.z)
         step = np.max(np.abs(cand.states - st.nominal.states).reshape(-1, 6), axis=0)
-        j_old = tr.merit(st.nominal, avoid)
-        j_new = tr.merit(cand, avoid)
+        v_cand = tr.violations(cand, avoid)
+        j_new = tr.merit(cand, avoid, v_cand)
         j_lin = form.linear_merit(res.z)
         predicted = j_old - j_lin
         rho = (j_old - j_new) / predicted if abs(predicted) > 1e-12 else 1.0
-        summary = violation_summary(tr, cand, avoid)
+        summary = summarize(v_cand)
         accept = True
         reach = float(np.max(step / st.trust))  # 1.0: the step reached the trust region's edge
         if o.trust_rule == "paper":

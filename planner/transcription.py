@@ -430,6 +430,15 @@ class Transcription:
             energy[:, 1:] = np.maximum(energy[:, 1:], dev)
         return obs, pairs, energy
 
+    def refresh_margins(self, nom: Nominal, trust: np.ndarray) -> None:
+        """Chord margins from the nominal, before an iteration builds its subproblem and judges
+        its step. They follow the nominal while steps are large, then stay fixed, so that the
+        last iterations do not chase a target that moves with them."""
+        c = self.clearance
+        if trust[0] >= self.options.margin_freeze_trust or not c.chord_set:
+            c.obstacle_chord, c.pair_chord, c.energy_chord = self.chord_margins(nom)
+            c.chord_set = True
+
     def active_avoidance(self, nom: Nominal, trust: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Entries (i, k, o) and (pair, k) whose half-spaces the step can make active.
 
@@ -459,7 +468,7 @@ class Transcription:
 
     def program(self, nom: Nominal, trust: np.ndarray, avoid: Avoid) -> ConicProgram:
         """The convex subproblem around `nom` with trust region `trust` (6,) and the avoidance
-        half-spaces that `avoid` switches on."""
+        half-spaces that `avoid` switches on (with the margins of the last `refresh_margins`)."""
         ds, du = self.ds, self.du
         rows, cols, vals = self.static_arrays
         b = self.b
@@ -482,12 +491,6 @@ class Transcription:
         lo = np.minimum(lo, hi)  # a nominal outside the bounds: the bound wins
         b[bs["s_hi"]] = (hi / ds).ravel()
         b[bs["s_lo"]] = (-lo / ds).ravel()
-        # the margins follow the nominal while steps are large, then stay fixed, so that the
-        # last iterations do not chase a target that moves with them
-        c = self.clearance
-        if trust[0] >= self.options.margin_freeze_trust or not c.chord_set:
-            c.obstacle_chord, c.pair_chord, c.energy_chord = self.chord_margins(nom)
-            c.chord_set = True
         if self.energy is not None:
             self._energy_rows(S, U, vals, b)
         # avoidance rows (phase 2), appended to the nonnegative block
@@ -643,11 +646,12 @@ class Transcription:
         m = self.clearance.energy
         return np.maximum(0.0, np.maximum(c - (emax - m), (emin + m) - c))
 
-    def merit(self, nom: Nominal, avoid: Avoid) -> float:
+    def merit(self, nom: Nominal, avoid: Avoid, v: dict[str, np.ndarray] | None = None) -> float:
         """Nonlinear penalized cost: objective plus the defects and violations weighted like
-        the soft form's slacks, so that it compares with `linear_merit`."""
+        the soft form's slacks, so that it compares with `linear_merit`. `v`: the nominal's
+        `violations`, when already at hand."""
         o = self.options
-        v = self.violations(nom, avoid)
+        v = self.violations(nom, avoid) if v is None else v
         total = self.control_cost(nom.controls)
         total += o.defect_weight * float(np.sum(v["defect"] / self.ds))
         for key in ("obstacle", "separation"):
