@@ -35,6 +35,7 @@ from planner.errors import PlanError
 from planner.guess import guess_plan
 from planner.plan_io import plan_to_json, save_plan
 from planner.scenario import load_scenario
+from tests.conftest import free_port
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 MAV_AUTOPILOT = {"ardupilot": mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, "px4": mavlink2.MAV_AUTOPILOT_PX4,
@@ -47,12 +48,6 @@ FIELDS = ("seq", "frame", "command", "current", "autocontinue", "param1", "param
 def plan():
     s = load_scenario(CONFIGS / "paper-v-j3cub.toml")
     return guess_plan(s, assign(s))  # the SCP is not in yet: its guess has the same structure
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @contextmanager
@@ -71,7 +66,7 @@ def mavsdk_mission_raw(autopilot: str):
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         for _ in range(5):
-            port = _free_port()
+            port = free_port()
             if sdk.add_any_connection(f"udpin://127.0.0.1:{port}") == ConnectionResult.SUCCESS:
                 break
         else:

@@ -8,6 +8,7 @@ import socket
 import pytest
 
 from mav.links import Link, LinkError, LinkOpenError, mavlink2, open_mavlink, parse_link
+from tests.conftest import free_port
 
 
 @pytest.mark.parametrize("text, expected", [
@@ -75,12 +76,7 @@ def test_mavsdk_accepts_the_translated_urls():
 
     m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     try:
-        free = []
-        for _ in range(2):
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            s.bind(("127.0.0.1", 0))
-            free.append(s.getsockname()[1])
-            s.close()
+        free = [free_port(), free_port()]
         for text in (f"udpin:127.0.0.1:{free[0]}", f"udpout:127.0.0.1:{free[1]}"):
             assert m.add_any_connection(parse_link(text).mavsdk_url()) == ConnectionResult.SUCCESS
         assert m.add_any_connection("udpin://:1") == ConnectionResult.CONNECTION_URL_INVALID
@@ -106,10 +102,7 @@ def test_open_udp_connections_talk_mavlink2():
 
 
 def test_open_failure_is_a_link_open_error():
-    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()  # nothing listens there now
+    port = free_port(socket.SOCK_STREAM)  # nothing listens there now
     with pytest.raises(LinkOpenError, match="cannot open tcp:127.0.0.1"):
         open_mavlink(parse_link(f"tcp:127.0.0.1:{port}"))
     with pytest.raises(LinkOpenError, match="/dev/ttyNOSUCH"):

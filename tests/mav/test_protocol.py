@@ -18,6 +18,7 @@ from mav.protocol import MavlinkLink, PymavlinkSession
 from mav.relay import LossyRelay
 from mav.standalone import StandaloneFleet
 from mav.transfer import DiscoveryError, MissionNack, MissionTimeout, TransferTiming
+from tests.conftest import free_port
 
 ml = mavlink_module()
 
@@ -33,14 +34,6 @@ def mission(n, shift=0, mission_type=0):
             items.append(MissionItem(seq=k, frame=6, command=16, param2=8.0, x=473977420 + 900 * k + shift,
                                      y=85455940 + 300 * k, z=120.0 + 0.5 * k, mission_type=mission_type))
     return items
-
-
-def free_udp_port():
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 @pytest.fixture
@@ -150,7 +143,7 @@ def test_against_mavsdk_mission_raw_server():
     vehicle = Mavsdk(cfg)
     link = None
     try:
-        port = free_udp_port()
+        port = free_port()
         assert vehicle.add_any_connection(f"udpin://127.0.0.1:{port}") == ConnectionResult.SUCCESS
         server = MissionRawServer(vehicle.server_component())
         incoming = []

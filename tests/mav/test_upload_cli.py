@@ -4,8 +4,6 @@ vehicle endpoints on loopback; success, start together, failures named per vehic
 
 from __future__ import annotations
 
-import socket
-
 import pytest
 
 from mav.compare import compare_missions
@@ -19,6 +17,7 @@ from planner.assignment import assign
 from planner.guess import guess_plan
 from planner.plan_io import save_plan
 from planner.scenario import load_scenario
+from tests.conftest import free_port
 
 HEX = "a1" * 32
 
@@ -43,14 +42,6 @@ def write_vehicles(tmp_path, fleet, replace=None):
     p = tmp_path / "vehicles.toml"
     p.write_text(vehicles_toml(entries))
     return p
-
-
-def dead_port():
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def test_upload_all_seven_and_start_together(tmp_path, plan_and_path, run_cli):
@@ -110,7 +101,7 @@ def test_downloads_in_every_format(tmp_path, plan_and_path, run_cli):
             assert code == 0, err
             assert f"{len(held)} mission items" in out
             assert compare_missions(held, read_mission_file(out_file).items) == []
-        code, _, err = run_cli("download", "--connection", f"udpout:127.0.0.1:{dead_port()}",
+        code, _, err = run_cli("download", "--connection", f"udpout:127.0.0.1:{free_port()}",
                                "--system-id", 5, "--format", "json", "--out", tmp_path / "none.json",
                                "--timeout", "0.5")
         assert code == 1 and "no HEARTBEAT from system 5" in err
@@ -120,7 +111,7 @@ def test_downloads_in_every_format(tmp_path, plan_and_path, run_cli):
 def test_a_missing_vehicle_is_named_and_nobody_starts(tmp_path, plan_and_path, run_cli):
     plan, path = plan_and_path
     with StandaloneFleet.create(7, moving=False, max_seconds=90) as fleet:
-        vehicles = write_vehicles(tmp_path, fleet, replace={3: f"udpout:127.0.0.1:{dead_port()}"})
+        vehicles = write_vehicles(tmp_path, fleet, replace={3: f"udpout:127.0.0.1:{free_port()}"})
         code, out, err = run_cli("upload", path, "--vehicles", vehicles, "--force", "--autopilot", "generic",
                                  "--start", "--timeout", "1", "--quiet")
         assert code == 1
