@@ -190,18 +190,20 @@ def run_plan(scenario: Any, options: Any, quiet: bool = False) -> Any:
 
 
 def write_plan_outputs(plan: Any, out: Path) -> None:
+    import numpy as np
+
     from planner.fine_check import fine_check
     from planner.plan_io import save_plan
     from planner.plots import plot_plan
 
     out.mkdir(parents=True, exist_ok=True)
     save_plan(plan, out / "plan.json")
-    import numpy as np
-
-    S = np.array([tr.states for tr in plan.trajectories])
-    U = np.array([tr.controls for tr in plan.trajectories])
-    pts = tuple(tr.point - 1 for tr in plan.trajectories)
-    plot_plan(plan, out / "plan.png", fine_check(plan.scenario, pts, S, U))
+    check = plan.check
+    if check is None:  # a plan read from a file: re-integrate it for the picture
+        S = np.array([tr.states for tr in plan.trajectories])
+        U = np.array([tr.controls for tr in plan.trajectories])
+        check = fine_check(plan.scenario, tuple(tr.point - 1 for tr in plan.trajectories), S, U)
+    plot_plan(plan, out / "plan.png", check)
 
 
 def cmd_plan(args: argparse.Namespace) -> int:

@@ -33,11 +33,6 @@ def _mod2pi(a: np.ndarray) -> np.ndarray:
     return np.where(out > TWO_PI - 1e-9, 0.0, out)
 
 
-def normalize_angle(a: np.ndarray | float) -> np.ndarray:
-    """Angle mapped to [0, 2 pi)."""
-    return np.mod(a, TWO_PI)
-
-
 def candidate_segments(start: np.ndarray, goal: np.ndarray, radius: np.ndarray) -> np.ndarray:
     """Segment lengths (6, M, 3) in metres of the six words for M pose pairs; inf if infeasible."""
     q0 = np.atleast_2d(np.asarray(start, dtype=float))

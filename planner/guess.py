@@ -18,7 +18,7 @@ from planner.scenario import Scenario
 GUESSES = ("dubins", "straight")
 
 
-def _finish(scenario: Scenario, i: int, j: int, t: np.ndarray, xy: np.ndarray, chi: np.ndarray,
+def _finish(scenario: Scenario, i: int, t: np.ndarray, xy: np.ndarray, chi: np.ndarray,
             h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """States and controls at the node times from sampled positions, course and altitude.
 
@@ -52,7 +52,7 @@ def dubins_guess(scenario: Scenario, assignment: Assignment) -> list[Trajectory]
         h0 = scenario.uavs[i].position[2]
         h1 = scenario.final.altitude + scenario.formation.offsets[j, 2]
         h = h0 + (h1 - h0) * t / scenario.rendezvous_time
-        states, u = _finish(scenario, i, j, t, pose[:, :2], pose[:, 2], h)
+        states, u = _finish(scenario, i, t, pose[:, :2], pose[:, 2], h)
         out.append(Trajectory(id=scenario.uavs[i].id, point=j + 1, t=t, states=states, controls=u))
     return out
 
@@ -76,7 +76,7 @@ def straight_guess(scenario: Scenario, assignment: Assignment) -> list[Trajector
         h0 = u0.position[2]
         h1 = scenario.final.altitude + scenario.formation.offsets[j, 2]
         h = h0 + (h1 - h0) * w[:, 0]
-        states, u = _finish(scenario, i, j, t, xy, chi, h)
+        states, u = _finish(scenario, i, t, xy, chi, h)
         out.append(Trajectory(id=u0.id, point=j + 1, t=t, states=states, controls=u))
     return out
 

@@ -18,7 +18,6 @@ from planner.assignment import assign, cost_matrix, k_best
 from planner.lowlevel import LowLevelOptions, LowLevelResult, plan_for_assignment
 from planner.plan_io import Plan, Trajectory
 from planner.scenario import Scenario
-from planner.scp import violation_summary
 from planner.transcription import ALL_AVOIDANCE
 
 
@@ -44,7 +43,7 @@ def _attempt_record(scenario: Scenario, low: LowLevelResult, seconds: float) -> 
             "dubins_total_m": low.assignment.total_length,
             "status": low.status, "objective": low.objective,
             "iterations": len(low.iterations), "repairs": low.repairs,
-            "time_s": seconds, "violations": violation_summary(low.transcription, low.nominal),
+            "time_s": seconds, "violations": low.scp.violations,
             "fine_check": low.check.summary(), "messages": low.messages}
 
 
@@ -100,22 +99,22 @@ def plan(scenario: Scenario, options: PlanOptions | None = None,
         "course_turns": tr.course_turns.tolist(),
         "planning_separation_m": scenario.planning_separation,
         "fine_check": best.check.summary(),
-        "violations": violation_summary(tr, best.nominal),
+        "violations": best.scp.violations,
         "attempts": attempts,
     }
     if best.status != "converged":
         extra["diagnosis"] = diagnose(best)
     return Plan(scenario=scenario, status=best.status, objective=best.objective,
                 trajectories=_trajectories(scenario, best), iterations=best.iterations,
-                timing=timing, extra=extra)
+                timing=timing, extra=extra, check=best.check)
 
 
 def _better(a: LowLevelResult, b: LowLevelResult) -> bool:
     """Converged beats not converged; then the smaller total violation; then the objective."""
     if (a.status == "converged") != (b.status == "converged"):
         return a.status == "converged"
-    va = sum(violation_summary(a.transcription, a.nominal).values())
-    vb = sum(violation_summary(b.transcription, b.nominal).values())
+    va = sum(a.scp.violations.values())
+    vb = sum(b.scp.violations.values())
     if abs(va - vb) > 1e-6:
         return va < vb
     return a.objective < b.objective

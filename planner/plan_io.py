@@ -60,6 +60,8 @@ class Plan:
     iterations: list[dict[str, Any]] = field(default_factory=list)
     timing: dict[str, float] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)  # objective kind, solver, checks, ...
+    check: Any = None  # the fine-grid check of a plan just made (planner.fine_check.FineCheck);
+    # not written to plan.json, whose "fine_check" holds its summary
 
     @property
     def converged(self) -> bool:

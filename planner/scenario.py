@@ -234,12 +234,6 @@ class Scenario:
                 return i
         raise KeyError(uav_id)
 
-    def point_state(self, point: int, reference: tuple[float, float]) -> np.ndarray:
-        """Final state at rendezvous point `point` (1-based) with point 1 at `reference`."""
-        d = self.formation.offsets[point - 1]
-        return np.array([reference[0] + d[0], reference[1] + d[1], self.final.altitude + d[2],
-                         self.final.speed, self.final.course, self.final.flight_path_angle])
-
     def first(self, n: int) -> Scenario:
         """The scenario restricted to its first n UAVs and the formation's first n points."""
         if not 1 <= n <= self.n:
