@@ -28,17 +28,9 @@ TARGETS = {"calm": {"arrival_spread_s": 0.3, "formation_error_m": 5.0},
            "known wind": {"arrival_spread_s": 0.5, "formation_error_m": 10.0}}
 
 
-def _figures(report: dict[str, Any], separation: float) -> dict[str, Any]:
-    fig = {"pass": report["pass"], "arrival_spread_s": report["arrival_spread_s"],
-           "formation_error_m": report["formation_error_m"]["max"],
-           "min_separation_m": report["min_separation_m"]["value"],
-           "min_obstacle_clearance_m": report["min_obstacle_clearance_m"]}
-    fig["separation_ok"] = fig["min_separation_m"] >= separation
-    return fig
-
-
 def run(configs: list[Path], wind: tuple[float, float], out: Path) -> int:
     from sim.fly import FlyOptions, fly
+    from sim.report import summary_figures
 
     rows: list[dict[str, Any]] = []
     cases = [(c, energy, case) for c in configs for energy in (True, False)
@@ -56,7 +48,8 @@ def run(configs: list[Path], wind: tuple[float, float], out: Path) -> int:
             progress.update(f"{label} ({k}/{len(cases)})", force=True)
             where = out / s.name / ("energy" if energy else "box") / case.replace(" ", "-")
             res = fly(s, where, options=FlyOptions(wind=flight_wind, quiet=True))
-            fig = _figures(res.report, s.separation)
+            fig = summary_figures(res.report)
+            fig["separation_ok"] = fig["min_separation_m"] >= s.separation
             rows.append({"config": s.name, "energy_constraint": energy, "case": case,
                          "wind_mps": list(wind) if case != "calm" else [0.0, 0.0],
                          "plan_status": res.plan.status, "objective": res.plan.objective, **fig})
@@ -75,11 +68,11 @@ def _print(rows: list[dict[str, Any]]) -> None:
         verdict = "-"
         if t is not None:
             ok = (r["arrival_spread_s"] <= t["arrival_spread_s"]
-                  and r["formation_error_m"] <= t["formation_error_m"] and r["separation_ok"])
+                  and r["formation_error_max_m"] <= t["formation_error_m"] and r["separation_ok"])
             verdict = "met" if ok else "missed"
         clr = r["min_obstacle_clearance_m"]
         print(f"{r['config']:<19} {'energy' if r['energy_constraint'] else 'box':<7} {r['case']:<13} "
-              f"{r['arrival_spread_s']:>8.3f} {r['formation_error_m']:>8.2f} "
+              f"{r['arrival_spread_s']:>8.3f} {r['formation_error_max_m']:>8.2f} "
               f"{r['min_separation_m']:>7.1f} {clr if clr is None else round(clr, 1)!s:>8}  {verdict}")
 
 
