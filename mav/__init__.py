@@ -1,2 +1,2 @@
-"""MAVLink side: geodesy, timed missions from plans, export files, and mission upload/download
-to autopilots (pymavlink and MAVSDK backends)."""
+"""MAVLink, by side of the link: missions and their files (`missions`), the ground-station client
+(`gcs`) and the vehicle side (`vehicle`), over shared links, wire conversions and signing."""

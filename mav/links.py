@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from types import ModuleType
 from typing import Any
 
-from planner.errors import InputError
+from rendezvous.infra.errors import InputError
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_BAUD = 115200

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from planner.errors import InputError
+from rendezvous.infra.errors import InputError
 
 _HEX = re.compile(r"^[0-9a-fA-F]{64}$")
 SIGNING_EPOCH = 1420070400  # 2015-01-01 00:00:00 UTC

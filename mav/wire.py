@@ -1,8 +1,9 @@
 """Mission items on the wire: `MissionItem` <-> MISSION_ITEM_INT / MISSION_ITEM messages, and the
 names of MAVLink result codes.
 
-Both sides of the mission protocol (the vehicle's `mav.mission_server` and the ground station's
-`mav.protocol`) convert here, so that the float32 / integer rounding is the same everywhere.
+Both sides of the mission protocol (the vehicle's `rendezvous.mav.vehicle.mission_server` and the ground
+station's
+`rendezvous.mav.gcs.protocol`) convert here, so that the float32 / integer rounding is the same everywhere.
 MISSION_ITEM (the deprecated float form) carries lat/lon in degrees for global frames and metres
 for local frames; MISSION_ITEM_INT carries deg * 1e7 and metres * 1e4.
 """
@@ -13,9 +14,8 @@ import math
 from typing import Any
 
 import numpy as np
-
-from mav.items import MissionItem
-from mav.links import mavlink_module
+from rendezvous.mav.links import mavlink_module
+from rendezvous.mav.missions.items import MissionItem
 
 # frames whose x/y are latitude/longitude
 GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})

@@ -1,2 +1,2 @@
 """Planning: scenarios, Dubins assignment of rendezvous points (high level) and SCP trajectories
-(low level), with the `rendezvous` command line."""
+(low level)."""

@@ -15,11 +15,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from rendezvous.planner.dubins import WORDS, DubinsPath, shortest
+from rendezvous.planner.scenario import Scenario
 from scipy.optimize import linear_sum_assignment
 
-from planner.dubins import WORDS, DubinsPath, shortest
-from planner.errors import InputError
-from planner.scenario import Scenario
+from rendezvous.infra.errors import InputError
 
 SOLVERS = ("hungarian", "enumerate")
 ENUMERATE_MAX_N = 10
@@ -30,7 +30,7 @@ class CostMatrix:
     """Dubins lengths l_ij (N x N), words and segments of every pair, and the radii used."""
 
     lengths: np.ndarray  # (N, N) m
-    words: np.ndarray  # (N, N) word index into planner.dubins.WORDS
+    words: np.ndarray  # (N, N) word index into rendezvous.planner.dubins.WORDS
     segments: np.ndarray  # (N, N, 3) m
     radii: np.ndarray  # (N,) m
     starts: np.ndarray  # (N, 3) x, y, chi

@@ -15,11 +15,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-
-from planner.dynamics import integrate_foh
-from planner.scenario import G, Scenario
-from planner.separation import required_separation
-from planner.transcription import Transcription
+from rendezvous.planner.dynamics import integrate_foh
+from rendezvous.planner.scenario import G, Scenario
+from rendezvous.planner.separation import required_separation
+from rendezvous.planner.transcription import Transcription
 
 FINE_DT = 0.05  # s
 # How far a state may overshoot its bound between two nodes that both respect it (a quadratic

@@ -10,10 +10,9 @@ the assigned point placed at the zone centre.
 from __future__ import annotations
 
 import numpy as np
-
-from planner.assignment import Assignment
-from planner.plan_io import Plan, Trajectory
-from planner.scenario import Scenario
+from rendezvous.planner.assignment import Assignment
+from rendezvous.planner.plan_io import Plan, Trajectory
+from rendezvous.planner.scenario import Scenario
 
 GUESSES = ("dubins", "straight")
 

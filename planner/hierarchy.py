@@ -13,12 +13,11 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-
-from planner.assignment import assign, cost_matrix, k_best
-from planner.lowlevel import LowLevelOptions, LowLevelResult, plan_for_assignment
-from planner.plan_io import Plan, Trajectory
-from planner.scenario import Scenario
-from planner.transcription import ALL_AVOIDANCE
+from rendezvous.planner.assignment import assign, cost_matrix, k_best
+from rendezvous.planner.lowlevel import LowLevelOptions, LowLevelResult, plan_for_assignment
+from rendezvous.planner.plan_io import Plan, Trajectory
+from rendezvous.planner.scenario import Scenario
+from rendezvous.planner.transcription import ALL_AVOIDANCE
 
 
 @dataclass(frozen=True)

@@ -14,14 +14,13 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-
-from planner.assignment import Assignment
-from planner.fine_check import FineCheck, fine_check, repair_margins
-from planner.guess import initial_guess
-from planner.scenario import Scenario
-from planner.scp import ScpOptions, ScpResult, solve_scp
-from planner.solvers import make_backend
-from planner.transcription import Nominal, Transcription, TranscriptionOptions
+from rendezvous.planner.assignment import Assignment
+from rendezvous.planner.fine_check import FineCheck, fine_check, repair_margins
+from rendezvous.planner.guess import initial_guess
+from rendezvous.planner.scenario import Scenario
+from rendezvous.planner.scp import ScpOptions, ScpResult, solve_scp
+from rendezvous.planner.solvers import make_backend
+from rendezvous.planner.transcription import Nominal, Transcription, TranscriptionOptions
 
 FORMATION_TOLERANCE = 3.0  # m, the re-integrated formation error a delivered plan may have
 

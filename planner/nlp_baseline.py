@@ -22,12 +22,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from rendezvous.planner.assignment import Assignment
+from rendezvous.planner.plan_io import Trajectory
+from rendezvous.planner.scenario import Scenario
 
-from planner.assignment import Assignment
-from planner.errors import InputError
-from planner.plan_io import Trajectory
-from planner.progress import Progress
-from planner.scenario import Scenario
+from rendezvous.infra.errors import InputError
+from rendezvous.infra.progress import Progress
 
 OBJECTIVES = ("l2", "energy")
 SMOOTHING = 1e-4  # (m/s^2)^2 added under the square root of ||u||^2
@@ -349,7 +349,7 @@ def solve_nlp(scenario: Scenario, assignment: Assignment, guess: list[Trajectory
               ) -> NLPResult:
     """Solve P5 for `scenario` with `assignment` as one NLP (IPOPT, MUMPS) from `guess`.
 
-    `guess` is `planner.guess.initial_guess(scenario, assignment, kind)`. `progress`, when given,
+    `guess` is `rendezvous.planner.guess.initial_guess(scenario, assignment, kind)`. `progress`, when given,
     shows the IPOPT iteration count while it runs; `ipopt_options` adds or overrides IPOPT options
     (without the "ipopt." prefix, e.g. {"mumps_pivot_order": 5}). Raises `InputError` when CasADi
     is missing or the arguments are inconsistent.

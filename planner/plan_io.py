@@ -15,10 +15,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from rendezvous.planner.scenario import Scenario, scenario_from_dict
 
-from planner.errors import PlanError, ScenarioError, read_text
-from planner.output import write_json
-from planner.scenario import Scenario, scenario_from_dict
+from rendezvous.infra.errors import PlanError, ScenarioError, read_text
+from rendezvous.infra.output import write_json
 
 PLAN_FORMAT = "rendezvous.plan/1"
 STATE_KEYS = ("x", "y", "h", "V", "chi", "gamma")
@@ -60,7 +60,7 @@ class Plan:
     iterations: list[dict[str, Any]] = field(default_factory=list)
     timing: dict[str, float] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)  # objective kind, solver, checks, ...
-    check: Any = None  # the fine-grid check of a plan just made (planner.fine_check.FineCheck);
+    check: Any = None  # the fine-grid check of a plan just made (rendezvous.planner.fine_check.FineCheck);
     # not written to plan.json, whose "fine_check" holds its summary
 
     @property

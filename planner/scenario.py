@@ -2,7 +2,7 @@
 
 `load_scenario(path)` reads and validates a file; `scenario_from_dict(data)` validates an
 already-parsed table (plan.json carries the scenario in the same human form, see `to_dict`).
-Every error names the file, the dotted key and what was expected (`planner.errors.ScenarioError`).
+Every error names the file, the dotted key and what was expected (`rendezvous.infra.errors.ScenarioError`).
 Sections are small loader functions over `TableReader`; adding one is adding a function.
 """
 
@@ -15,10 +15,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from rendezvous.planner.formation import SHAPES, enclosing_circle, named_offsets
 
-from planner.errors import ScenarioError, read_text
-from planner.formation import SHAPES, enclosing_circle, named_offsets
-from planner.tomlreader import TableReader
+from rendezvous.infra.errors import ScenarioError, read_text
+from rendezvous.infra.tomlreader import TableReader
 
 G = 9.80665  # standard gravity, m/s^2
 

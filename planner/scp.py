@@ -26,9 +26,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-
-from planner.solvers import Backend, make_backend
-from planner.transcription import ALL_AVOIDANCE, STATE_SCALE, Avoid, Nominal, Transcription
+from rendezvous.planner.solvers import Backend, make_backend
+from rendezvous.planner.transcription import ALL_AVOIDANCE, STATE_SCALE, Avoid, Nominal, Transcription
 
 TRUST_RULES = ("ratio", "paper")
 # The paper's initial trust region L0 = (2000 m, 2000 m, 200 m, 20 m/s, 2 pi, pi).

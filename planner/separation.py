@@ -10,8 +10,7 @@ feasible.
 from __future__ import annotations
 
 import numpy as np
-
-from planner.scenario import Scenario
+from rendezvous.planner.scenario import Scenario
 
 TERMINAL_ALLOWANCE = 2.0  # m below the formation distance the requirement stops
 

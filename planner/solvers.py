@@ -1,6 +1,6 @@
 """Convex solver backends for the SCP subproblems: one small class per solver behind a registry.
 
-Every backend takes a `planner.transcription.ConicProgram` (Clarabel's conic form) and returns
+Every backend takes a `rendezvous.planner.transcription.ConicProgram` (Clarabel's conic form) and returns
 a `SolveResult`. Backends keep their workspace between iterations and only update numbers when
 the sparsity pattern is unchanged (Clarabel's and OSQP's `update`).
 - "clarabel": interior point, handles both objectives (SOCP and QP); the default.
@@ -18,8 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-
-from planner.transcription import ConicProgram
+from rendezvous.planner.transcription import ConicProgram
 
 
 @dataclass

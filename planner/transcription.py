@@ -6,7 +6,7 @@ constant rows (initial states (18), control bounds (19), formation terminal equa
 rendezvous zone (24)) built once, and the rows whose numbers change each SCP iteration
 (linearized dynamics (29), trust region (33) within the state bounds (20), obstacle half-spaces
 (30), separation half-spaces (31), energy-rate bounds). Solvers are plugged in elsewhere
-(`planner.solvers`); this module knows nothing about them.
+(`rendezvous.planner.solvers`); this module knows nothing about them.
 
 Two forms of the same subproblem:
 - hard (default): the linearized constraints hold exactly; a small, fast program.
@@ -28,10 +28,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-
-from planner import dynamics
-from planner.scenario import G, Scenario
-from planner.separation import required_separation
+from rendezvous.planner import dynamics
+from rendezvous.planner.scenario import G, Scenario
+from rendezvous.planner.separation import required_separation
 
 OBJECTIVES = ("l2", "energy")
 # Scale of each state component (x, y, h, V, chi, gamma): the solver sees O(1) numbers.

@@ -1,2 +1,2 @@
 """Software in the loop: JSBSim aircraft under our tracking autopilot behind MAVLink endpoints,
-the lockstep fleet, closed-loop verification flights and their reports."""
+the lockstep fleet, flight logs, reports and the airframe envelope."""

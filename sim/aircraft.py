@@ -20,14 +20,15 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from planner.errors import InputError
+from rendezvous.infra.errors import InputError
+from rendezvous.infra.resources import aircraft_dir
 
 os.environ.setdefault("JSBSIM_DEBUG", "0")  # before any FGFDMExec: no banner on the console
 
 FT = 0.3048  # m per ft
 G_ACCEL = 9.80665  # m/s^2
 KT = 0.514444  # m/s per knot
-OUR_AIRCRAFT = Path(__file__).resolve().parents[1] / "configs" / "aircraft"
+OUR_AIRCRAFT = aircraft_dir()
 
 # MIL-F-8785C low-altitude turbulence: wind speed at 20 ft (knots) for our severity 0..7;
 # JSBSim's severity index (probability of exceedance row) is used as given above 2000 ft.

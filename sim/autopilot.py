@@ -23,9 +23,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from sim.aircraft import G_ACCEL, AircraftSample, TrimmedControls
-from sim.reference import TimedReference
-from sim.trimtable import TrimTable
+from rendezvous.sim.aircraft import G_ACCEL, AircraftSample, TrimmedControls
+from rendezvous.sim.reference import TimedReference
+from rendezvous.sim.trimtable import TrimTable
 
 TRACK = "track"
 LOITER = "loiter"

@@ -8,7 +8,7 @@ limits the planner needs:
   control is named), and the lateral acceleration g tan(bank) there;
 - the energy-rate table: the sustained specific excess power g sin(gamma) + dV/dt at full throttle
   (max) and idle (min), over the speed grid and the lateral accelerations (0: wings level; a > 0:
-  a coordinated turn at bank atan(a/g)), flown with `sim.envelope_flight.fly_energy_run` and
+  a coordinated turn at bank atan(a/g)), flown with `rendezvous.sim.envelope_flight.fly_energy_run` and
   measured after the transient, with the window centred on `altitude`. Where the hold cannot keep
   the speed at full or idle throttle (the elevator at its stop at idle in a slow turn, say), the
   throttle nearest to full or idle that still holds it is found and its rate is the bound. Each
@@ -27,11 +27,18 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from rendezvous.sim.aircraft import G_ACCEL, Aircraft, SimError, resolve_airframe
+from rendezvous.sim.envelope_flight import (
+    EnergyRun,
+    HoldGains,
+    TrimPoint,
+    fly_energy_run,
+    quiet_jsbsim,
+    trim_point,
+)
 
-from planner.errors import InputError
-from planner.progress import Progress
-from sim.aircraft import G_ACCEL, Aircraft, SimError, resolve_airframe
-from sim.envelope_flight import EnergyRun, HoldGains, TrimPoint, fly_energy_run, quiet_jsbsim, trim_point
+from rendezvous.infra.errors import InputError
+from rendezvous.infra.progress import Progress
 
 DEFAULT_ALTITUDE = 500.0  # m above sea level
 DEFAULT_LATERAL = (0.0, 5.0)  # m/s^2: wings level and a coordinated 27 deg turn

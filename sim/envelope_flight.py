@@ -20,8 +20,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
-
-from sim.aircraft import FT, G_ACCEL, quiet_stdout
+from rendezvous.sim.aircraft import FT, G_ACCEL, quiet_stdout
 
 TRIM_FULL = 1  # JSBSim simple trim modes: full (wings level) ...
 TRIM_TURN = 5  # ... and steady turn at ic/phi

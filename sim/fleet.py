@@ -3,7 +3,7 @@
 `Fleet(scenario, FleetOptions(...))` builds one `SitlVehicle` per UAV (JSBSim airframe from
 `[sim]`, started airborne and trimmed at the UAV's initial state, wind and turbulence set after
 trim, turbulence seeded from `[sim] seed` and the UAV id) and, unless `mavlink=False`, a
-`mav.endpoint.VehicleEndpoint` for each: vehicle k (k = 1..N in scenario order) on UDP
+`rendezvous.mav.vehicle.endpoint.VehicleEndpoint` for each: vehicle k (k = 1..N in scenario order) on UDP
 host:(base_port + k - 1) with system id = its UAV id. `step()` advances every aircraft by one
 dt and then services MAVLink with the simulated time, so a client sees consistent time and
 telemetry rates are in simulated time. `run()` steps in real time (times `speed`) or as fast as
@@ -29,20 +29,20 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from mav.endpoint import (
+from rendezvous.mav.gcs.vehicles import save_vehicles
+from rendezvous.mav.vehicle.endpoint import (
     MAV_AUTOPILOT_ARDUPILOTMEGA,
     MAV_AUTOPILOT_GENERIC,
     MAV_AUTOPILOT_PX4,
     VehicleEndpoint,
 )
-from mav.vehicles import save_vehicles
-from planner.scenario import Scenario
-from sim.aircraft import Aircraft, SimError
-from sim.autopilot import Autopilot, AutopilotConfig
-from sim.flightlog import FlightLog, FlightRecorder
-from sim.localframe import LocalFrame
-from sim.trimtable import trim_table
-from sim.vehicle import SitlVehicle
+from rendezvous.planner.scenario import Scenario
+from rendezvous.sim.aircraft import Aircraft, SimError
+from rendezvous.sim.autopilot import Autopilot, AutopilotConfig
+from rendezvous.sim.flightlog import FlightLog, FlightRecorder
+from rendezvous.sim.localframe import LocalFrame
+from rendezvous.sim.trimtable import trim_table
+from rendezvous.sim.vehicle import SitlVehicle
 
 AUTOPILOT_TYPES = {"ardupilot": MAV_AUTOPILOT_ARDUPILOTMEGA, "px4": MAV_AUTOPILOT_PX4,
                    "generic": MAV_AUTOPILOT_GENERIC}
@@ -155,7 +155,7 @@ class Fleet:
                                                                           strict=True)]
 
     def write_vehicles(self, path: str | Path) -> None:
-        """The vehicles file (mav.vehicles format) that reaches these endpoints."""
+        """The vehicles file (rendezvous.mav.gcs.vehicles format) that reaches these endpoints."""
         save_vehicles(path, self.connections,
                       comment=f"SITL fleet of {self.scenario.name} ({self.scenario.sim.airframe})")
 

@@ -1,6 +1,6 @@
 """The SITL fleet in a child process, with a small control channel, that stops by itself.
 
-`FleetProcess(scenario, options)` spawns a process that builds a `sim.fleet.Fleet` and runs it:
+`FleetProcess(scenario, options)` spawns a process that builds a `rendezvous.sim.fleet.Fleet` and runs it:
 with `hold=True` the clock stays at t = 0 until every vehicle has been started over MAVLink,
 then it flies `duration` simulated seconds (as fast as possible unless `speed` is set), or less
 when `finish_after` / `finish_reached` are set and met (`FleetStatus.reason` "finished"), and
@@ -25,12 +25,11 @@ import time
 import traceback
 from dataclasses import dataclass, replace
 from multiprocessing.connection import Connection
-from pathlib import Path
 from typing import Any
 
-from planner.scenario import Scenario
-from sim.fleet import FleetOptions
-from sim.flightlog import FlightLog
+from rendezvous.planner.scenario import Scenario
+from rendezvous.sim.fleet import FleetOptions
+from rendezvous.sim.flightlog import FlightLog
 
 DEFAULT_MAX_WALL = 600.0  # s: the child never outlives this
 
@@ -68,16 +67,15 @@ class FleetProcess:
     # -- life cycle ---------------------------------------------------------------------------
 
     def start(self, timeout: float = 60.0) -> list[tuple[int, str, int]]:
-        """Launch the child (`python -m sim.fleetproc FD` on a socket pair) and wait until its
+        """Launch the child (`python -m rendezvous.sim.fleetproc FD` on a socket pair) and wait until its
         vehicles listen; returns their (uav, connection, system id)."""
         ours, theirs = socket.socketpair()
-        root = str(Path(__file__).resolve().parents[1])
         env = dict(os.environ)
-        env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         env.setdefault("JSBSIM_DEBUG", "0")
         try:
-            self._proc = subprocess.Popen([sys.executable, "-m", "sim.fleetproc", str(theirs.fileno())],
-                                          pass_fds=(theirs.fileno(),), env=env, cwd=root,
+            self._proc = subprocess.Popen([sys.executable, "-m", "rendezvous.sim.fleetproc",
+                                           str(theirs.fileno())],
+                                          pass_fds=(theirs.fileno(),), env=env,
                                           stdin=subprocess.DEVNULL)
         finally:
             theirs.close()
@@ -169,7 +167,7 @@ class _Gone(Exception):
 
 def _child_main(conn: Any, scenario: Scenario, options: FleetOptions, max_wall: float,
                 parent_pid: int) -> None:
-    from sim.fleet import Fleet
+    from rendezvous.sim.fleet import Fleet
 
     wall0 = time.monotonic()
     fleet = None
@@ -244,7 +242,7 @@ def _child_main(conn: Any, scenario: Scenario, options: FleetOptions, max_wall: 
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Child entry point: `python -m sim.fleetproc FD` (FD: our end of the socket pair)."""
+    """Child entry point: `python -m rendezvous.sim.fleetproc FD` (FD: our end of the socket pair)."""
     args = sys.argv[1:] if argv is None else argv
     conn = Connection(int(args[0]))
     try:
@@ -253,7 +251,7 @@ def main(argv: list[str] | None = None) -> int:
         kind, scenario, options, max_wall, parent_pid = conn.recv()
     except (EOFError, OSError, ValueError):
         return 1
-    import sim.fleetproc as module  # not __main__: what it sends must unpickle in the parent
+    import rendezvous.sim.fleetproc as module  # not __main__: what it sends must unpickle in the parent
 
     module._child_main(conn, scenario, options, max_wall, parent_pid)
     return 0

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from planner.output import write_text_atomic
+from rendezvous.infra.output import write_text_atomic
 
 CONTRACT_FIELDS = ("t_s", "uav", "lat", "lon", "alt_m", "x_m", "y_m", "h_m", "speed_mps",
                    "course_rad", "gamma_rad", "roll_rad", "pitch_rad", "mission_seq")
@@ -77,7 +77,7 @@ class FlightLog:
 
 
 class FlightRecorder:
-    """Collects samples from `sim.vehicle.SitlVehicle`s; `log()` returns the `FlightLog`."""
+    """Collects samples from `rendezvous.sim.vehicle.SitlVehicle`s; `log()` returns the `FlightLog`."""
 
     def __init__(self, vehicles: list[Any], rate: float, sample_rate: float = 10.0) -> None:
         self.vehicles = vehicles

@@ -1,6 +1,6 @@
 """The timed reference trajectory the SITL autopilot tracks, rebuilt from a mission's schedule.
 
-A `mav.schedule.Schedule` (recovered from the received mission items only) gives each
+A `rendezvous.mav.missions.schedule.Schedule` (recovered from the received mission items only) gives each
 NAV_WAYPOINT a time. `reference_from_schedule` turns the timed waypoints into local positions
 (x north, y east, h up around the home position) and fits a C2 cubic spline in time through
 them: position, velocity and acceleration at any time, passing through every waypoint exactly
@@ -20,11 +20,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from rendezvous.mav.missions.items import CMD_NAV_WAYPOINT
+from rendezvous.mav.missions.schedule import Schedule
+from rendezvous.sim.localframe import LocalFrame
 from scipy.interpolate import CubicSpline
-
-from mav.items import CMD_NAV_WAYPOINT
-from mav.schedule import Schedule
-from sim.localframe import LocalFrame
 
 MIN_LEG_TIME = 1e-3  # s: a waypoint not this much later than the previous one is dropped
 MIN_LEG_LENGTH = 0.05  # m: nor one this close to it

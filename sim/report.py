@@ -13,11 +13,11 @@ from the flight log and the plan alone.
 - obstacle clearance: the smallest horizontal distance to an obstacle's edge (obstacles are
   vertical cylinders) over the same positions, negative inside one;
 - tracking error per UAV: distance between the flown position and the plan's continuous
-  trajectory (its controls re-integrated, `planner.dynamics.integrate_foh`) from t = 0 to the
+  trajectory (its controls re-integrated, `rendezvous.planner.dynamics.integrate_foh`) from t = 0 to the
   rendezvous time, rms and max;
 - when given the rendezvous items of the missions, whether each UAV reported reaching its own
   (MISSION_ITEM_REACHED, what a ground station sees).
-Thresholds come from the scenario's [verify] section (`planner.scenario.VerifyConfig`; the
+Thresholds come from the scenario's [verify] section (`rendezvous.planner.scenario.VerifyConfig`; the
 separation limit defaults to the scenario's R). Every check is {"value", "limit", "pass"}; the
 report passes when every check does. The functions below take plain arrays so that a test can
 recompute each figure from flight.csv on its own.
@@ -29,10 +29,9 @@ import math
 from typing import Any
 
 import numpy as np
-
-from planner.plan_io import Plan
-from planner.scenario import Scenario, VerifyConfig
-from sim.flightlog import FlightLog
+from rendezvous.planner.plan_io import Plan
+from rendezvous.planner.scenario import Scenario, VerifyConfig
+from rendezvous.sim.flightlog import FlightLog
 
 REPORT_FORMAT = "rendezvous.report/1"
 # check name -> (which way it passes, unit, what it measures)
@@ -115,7 +114,7 @@ def min_clearance(t: np.ndarray, p: np.ndarray, scenario: Scenario) -> tuple[flo
 def planned_track(plan: Plan, dt: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
     """The plan's continuous trajectories: (times (M,), states (N, M, 6)) from its controls
     re-integrated with the planned wind, UAVs in the plan's order."""
-    from planner.dynamics import integrate_foh
+    from rendezvous.planner.dynamics import integrate_foh
 
     s0 = np.array([tr.states[0] for tr in plan.trajectories])
     u = np.array([tr.controls for tr in plan.trajectories])

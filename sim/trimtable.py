@@ -14,7 +14,7 @@ import functools
 import math
 from dataclasses import dataclass
 
-from sim.aircraft import G_ACCEL, Aircraft, SimError
+from rendezvous.sim.aircraft import G_ACCEL, Aircraft, SimError
 
 CLIMB_DEG = 2.0
 

@@ -1,9 +1,11 @@
 """A SITL vehicle: a JSBSim aircraft flown by the tracking autopilot, as a MAVLink vehicle.
 
-`SitlVehicle` implements `mav.endpoint.VehicleHooks`, so a `VehicleEndpoint` in front of it is
+`SitlVehicle` implements `rendezvous.mav.vehicle.endpoint.VehicleHooks`, so a `VehicleEndpoint` in front of
+it is
 what a ground station talks to. It flies only what it received over MAVLink: when a mission is
-accepted it recovers the schedule with `mav.schedule.recover_schedule(items, home)` (home = the
-scenario origin) and, when started, builds the timed reference from it (`sim.reference`), with
+accepted it recovers the schedule with `rendezvous.mav.missions.schedule.recover_schedule(items, home)`
+(home = the
+scenario origin) and, when started, builds the timed reference from it (`rendezvous.sim.reference`), with
 its own velocity as the start velocity when it is at the first waypoint. Missions without any
 DO_CHANGE_SPEED are flown at the speed the vehicle has when they are started.
 
@@ -29,7 +31,21 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
-from mav.endpoint import (
+from rendezvous.mav.missions.items import (
+    CMD_DO_CHANGE_SPEED,
+    FRAME_MISSION,
+    MISSION_TYPE_MISSION,
+    SPEED_GROUNDSPEED,
+    MissionItem,
+)
+from rendezvous.mav.missions.schedule import (
+    LOITERS,
+    POSITIONAL_NAV,
+    Schedule,
+    ScheduleError,
+    recover_schedule,
+)
+from rendezvous.mav.vehicle.endpoint import (
     MAV_RESULT_ACCEPTED,
     MAV_RESULT_DENIED,
     MAV_RESULT_FAILED,
@@ -41,18 +57,10 @@ from mav.endpoint import (
     VehicleHooks,
     VehicleState,
 )
-from mav.items import (
-    CMD_DO_CHANGE_SPEED,
-    FRAME_MISSION,
-    MISSION_TYPE_MISSION,
-    SPEED_GROUNDSPEED,
-    MissionItem,
-)
-from mav.schedule import LOITERS, POSITIONAL_NAV, Schedule, ScheduleError, recover_schedule
-from sim.aircraft import Aircraft, AircraftSample
-from sim.autopilot import TRACK, Autopilot
-from sim.localframe import LocalFrame
-from sim.reference import TimedReference, reference_from_schedule, timed_waypoints
+from rendezvous.sim.aircraft import Aircraft, AircraftSample
+from rendezvous.sim.autopilot import TRACK, Autopilot
+from rendezvous.sim.localframe import LocalFrame
+from rendezvous.sim.reference import TimedReference, reference_from_schedule, timed_waypoints
 
 MODES = ("AUTO", "LOITER")
 DEFAULT_LOITER_RADIUS = 150.0  # m

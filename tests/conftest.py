@@ -26,7 +26,7 @@ def configs() -> Path:
 @pytest.fixture
 def run_cli(capsys):
     """Run `rendezvous ARGS...` in-process; returns (exit status, stdout, stderr)."""
-    from planner.cli import main
+    from rendezvous.cli.main import main
 
     def run(*args: str) -> tuple[int, str, str]:
         try:

@@ -16,25 +16,25 @@ import numpy as np
 import pytest
 from pymavlink import mavwp
 from pymavlink.dialects.v20 import common as mavlink2
-
-from mav.export import (
+from rendezvous.mav.missions.build import MissionOptions, build_missions
+from rendezvous.mav.missions.fence import fence_items
+from rendezvous.mav.missions.formats import (
     MissionFile,
     MissionFileError,
-    export_plan,
     read_mission_file,
     read_mission_json,
     read_qgc_plan,
     read_wpl,
 )
-from mav.fence import fence_items
-from mav.items import MissionItem
-from mav.mission import MissionOptions, build_missions
-from mav.schedule import recover_schedule
-from planner.assignment import assign
-from planner.errors import PlanError
-from planner.guess import guess_plan
-from planner.plan_io import plan_to_json, save_plan
-from planner.scenario import load_scenario
+from rendezvous.mav.missions.items import MissionItem
+from rendezvous.mav.missions.schedule import recover_schedule
+from rendezvous.planner.assignment import assign
+from rendezvous.planner.guess import guess_plan
+from rendezvous.planner.plan_io import plan_to_json, save_plan
+from rendezvous.planner.scenario import load_scenario
+
+from rendezvous.infra.errors import PlanError
+from rendezvous.workflows.export import export_plan
 from tests.conftest import free_port
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
@@ -231,7 +231,7 @@ def test_readers_name_the_file_and_field(tmp_path):
 
 def test_writers_take_items_not_plans(tmp_path):
     """A downloaded mission (here: hand-made items) goes through the same writers."""
-    from mav.export import write_mission_file
+    from rendezvous.mav.missions.formats import write_mission_file
 
     items = [MissionItem(seq=0, frame=0, command=16, x=473977420, y=85455940, z=488.0),
              MissionItem(seq=1, frame=3, command=16, current=1, x=474000000, y=-85455940, z=100.25)]
@@ -305,9 +305,9 @@ def test_cli_refuses_bad_plans_and_writes_nothing(plan, tmp_path, run_cli):
 
 
 def test_failure_while_writing_leaves_no_partial_set(plan, tmp_path, monkeypatch):
-    import mav.export
+    import rendezvous.workflows.export
 
-    real = mav.export.mission_file_text
+    real = rendezvous.workflows.export.mission_file_text
     calls = []
 
     def failing(*args, **kw):  # fault injection: the disk fills up at the fourth file
@@ -316,7 +316,7 @@ def test_failure_while_writing_leaves_no_partial_set(plan, tmp_path, monkeypatch
             raise OSError(28, "No space left on device")
         return real(*args, **kw)
 
-    monkeypatch.setattr(mav.export, "mission_file_text", failing)
+    monkeypatch.setattr(rendezvous.workflows.export, "mission_file_text", failing)
     out = tmp_path / "out"
     with pytest.raises(OSError):
         export_plan(plan, out, "qgc", force=True)

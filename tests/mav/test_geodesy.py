@@ -6,8 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
-from mav.geodesy import (
+from rendezvous.mav.missions.geodesy import (
     deg_to_e7,
     e7_to_deg,
     geodetic_points_to_local,
@@ -18,7 +17,7 @@ from mav.geodesy import (
     local_to_geodetic,
     relative_altitude,
 )
-from planner.scenario import Origin
+from rendezvous.planner.scenario import Origin
 
 ORIGIN = Origin(47.397742, 8.545594, 488.0)
 A, F = 6378137.0, 1 / 298.257223563

@@ -6,8 +6,8 @@ from __future__ import annotations
 import socket
 
 import pytest
+from rendezvous.mav.links import Link, LinkError, LinkOpenError, mavlink2, open_mavlink, parse_link
 
-from mav.links import Link, LinkError, LinkOpenError, mavlink2, open_mavlink, parse_link
 from tests.conftest import free_port
 
 
@@ -69,7 +69,7 @@ def test_mavsdk_translation(text, url):
 
 def test_mavsdk_accepts_the_translated_urls():
     """MAVSDK itself parses every translated network URL (a bad URL gives CONNECTION_URL_INVALID)."""
-    from mav.mavsdk_backend import quiet_mavsdk
+    from rendezvous.mav.gcs.mavsdk_backend import quiet_mavsdk
 
     quiet_mavsdk()
     from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk

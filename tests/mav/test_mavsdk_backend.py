@@ -4,16 +4,16 @@ loopback: every operation, a shared link, and `upload_all(..., backend="mavsdk")
 from __future__ import annotations
 
 import pytest
+from rendezvous.mav.gcs.compare import compare_missions
+from rendezvous.mav.gcs.mavsdk_backend import MavsdkLink, MavsdkSession
+from rendezvous.mav.gcs.transfer import DiscoveryError
+from rendezvous.mav.gcs.upload import Missions, UploadJob, upload_all
+from rendezvous.mav.gcs.vehicles import Vehicle
+from rendezvous.mav.links import parse_link
+from rendezvous.mav.missions.items import MissionItem
 
-from mav.compare import compare_missions
-from mav.items import MissionItem
-from mav.links import parse_link
-from mav.mavsdk_backend import MavsdkLink, MavsdkSession
-from mav.relay import LossyRelay
-from mav.standalone import StandaloneFleet
-from mav.transfer import DiscoveryError
-from mav.upload import Missions, UploadJob, upload_all
-from mav.vehicles import Vehicle
+from rendezvous.testing.relay import LossyRelay
+from rendezvous.testing.standalone import StandaloneFleet
 
 
 def mission(n, shift=0):

@@ -8,10 +8,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from mav.fit import hermite, node_velocities, polyline_errors
-from mav.geodesy import geodetic_to_local, horizontal_distances, local_to_geodetic
-from mav.items import (
+from rendezvous.mav.missions.build import (
+    MissionOptions,
+    build_mission,
+    build_missions,
+    resolve_formation_leg,
+    timed_mission,
+)
+from rendezvous.mav.missions.fit import hermite, node_velocities, polyline_errors
+from rendezvous.mav.missions.geodesy import geodetic_to_local, horizontal_distances, local_to_geodetic
+from rendezvous.mav.missions.items import (
     CMD_DO_CHANGE_SPEED,
     CMD_NAV_LOITER_UNLIM,
     CMD_NAV_WAYPOINT,
@@ -19,17 +25,10 @@ from mav.items import (
     FRAME_GLOBAL_RELATIVE_ALT_INT,
     FRAME_MISSION,
 )
-from mav.mission import (
-    MissionOptions,
-    build_mission,
-    build_missions,
-    resolve_formation_leg,
-    timed_mission,
-)
-from planner.assignment import assign
-from planner.guess import guess_plan
-from planner.plan_io import Plan, Trajectory
-from planner.scenario import load_scenario
+from rendezvous.planner.assignment import assign
+from rendezvous.planner.guess import guess_plan
+from rendezvous.planner.plan_io import Plan, Trajectory
+from rendezvous.planner.scenario import load_scenario
 
 
 def synthetic_plan(configs, wind=(0.0, 0.0)) -> Plan:

@@ -8,10 +8,9 @@ endpoint tests put the same server behind UDP.
 from __future__ import annotations
 
 import pytest
-
-from mav.items import MissionItem
-from mav.links import mavlink_module
-from mav.mission_server import (
+from rendezvous.mav.links import mavlink_module
+from rendezvous.mav.missions.items import MissionItem
+from rendezvous.mav.vehicle.mission_server import (
     MAV_MISSION_ACCEPTED,
     MAV_MISSION_DENIED,
     MAV_MISSION_INVALID_SEQUENCE,
@@ -21,7 +20,7 @@ from mav.mission_server import (
     MAV_MISSION_UNSUPPORTED_FRAME,
     MissionServer,
 )
-from mav.wire import item_float_msg, item_int_msg
+from rendezvous.mav.wire import item_float_msg, item_int_msg
 
 ml = mavlink_module()
 SYS = 7

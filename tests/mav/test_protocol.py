@@ -10,14 +10,14 @@ import threading
 import time
 
 import pytest
+from rendezvous.mav.gcs.compare import Tolerance, compare_missions
+from rendezvous.mav.gcs.protocol import MavlinkLink, PymavlinkSession
+from rendezvous.mav.gcs.transfer import DiscoveryError, MissionNack, MissionTimeout, TransferTiming
+from rendezvous.mav.links import mavlink_module, parse_link
+from rendezvous.mav.missions.items import MissionItem
 
-from mav.compare import Tolerance, compare_missions
-from mav.items import MissionItem
-from mav.links import mavlink_module, parse_link
-from mav.protocol import MavlinkLink, PymavlinkSession
-from mav.relay import LossyRelay
-from mav.standalone import StandaloneFleet
-from mav.transfer import DiscoveryError, MissionNack, MissionTimeout, TransferTiming
+from rendezvous.testing.relay import LossyRelay
+from rendezvous.testing.standalone import StandaloneFleet
 from tests.conftest import free_port
 
 ml = mavlink_module()
@@ -132,7 +132,7 @@ def test_start_and_set_current_and_arm(fleet):
 
 def test_against_mavsdk_mission_raw_server():
     """MAVSDK as the vehicle: an independent implementation of the vehicle side."""
-    from mav.mavsdk_backend import quiet_mavsdk
+    from rendezvous.mav.gcs.mavsdk_backend import quiet_mavsdk
 
     quiet_mavsdk()
     from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk
@@ -163,7 +163,7 @@ def test_against_mavsdk_mission_raw_server():
         assert got_it.wait(5)
         result, raw = incoming[-1]
         assert int(result) == 1  # MissionRawServerResult.SUCCESS
-        from mav.mavsdk_backend import from_mavsdk
+        from rendezvous.mav.gcs.mavsdk_backend import from_mavsdk
 
         assert compare_missions(items, from_mavsdk(raw)) == []
         assert compare_missions(items, s.download()) == []
@@ -385,8 +385,8 @@ def test_endpoint_answers_capabilities_messages_and_reports_progress(fleet):
 
 
 def test_upload_all_opens_a_shared_link_once(fleet):
-    from mav.upload import Missions, UploadJob, upload_all
-    from mav.vehicles import Vehicle
+    from rendezvous.mav.gcs.upload import Missions, UploadJob, upload_all
+    from rendezvous.mav.gcs.vehicles import Vehicle
 
     a, b = fleet.endpoint(1), fleet.endpoint(2)
     with LossyRelay([("127.0.0.1", a.port), ("127.0.0.1", b.port)], max_seconds=60) as hub:

@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
-
-from mav.fit import hermite, node_velocities, polyline_errors
-from mav.geodesy import deg_to_e7, horizontal_distances, local_to_geodetic
-from mav.items import (
+from rendezvous.mav.missions.build import MissionOptions, timed_mission
+from rendezvous.mav.missions.fit import hermite, node_velocities, polyline_errors
+from rendezvous.mav.missions.geodesy import deg_to_e7, horizontal_distances, local_to_geodetic
+from rendezvous.mav.missions.items import (
     CMD_DO_CHANGE_SPEED,
     CMD_NAV_LOITER_TIME,
     CMD_NAV_LOITER_UNLIM,
@@ -25,12 +25,11 @@ from mav.items import (
     MISSION_TYPE_FENCE,
     MissionItem,
 )
-from mav.mission import MissionOptions, timed_mission
-from mav.schedule import ScheduleError, recover_schedule
-from planner.assignment import assign
-from planner.guess import guess_plan
-from planner.plan_io import Plan, Trajectory
-from planner.scenario import load_scenario
+from rendezvous.mav.missions.schedule import ScheduleError, recover_schedule
+from rendezvous.planner.assignment import assign
+from rendezvous.planner.guess import guess_plan
+from rendezvous.planner.plan_io import Plan, Trajectory
+from rendezvous.planner.scenario import load_scenario
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 HOME = (47.397742, 8.545594, 488.0)

@@ -7,15 +7,21 @@ from __future__ import annotations
 import hashlib
 
 import pytest
+from rendezvous.mav.gcs.compare import compare_missions
+from rendezvous.mav.gcs.protocol import MavlinkLink, PymavlinkSession
+from rendezvous.mav.gcs.transfer import DiscoveryError, MissionTimeout, TransferTiming
+from rendezvous.mav.links import parse_link
+from rendezvous.mav.missions.items import MissionItem
+from rendezvous.mav.signing import (
+    SigningKey,
+    SigningKeyError,
+    key_from_passphrase,
+    key_from_text,
+    load_signing_key,
+)
 
-from mav.compare import compare_missions
-from mav.items import MissionItem
-from mav.links import parse_link
-from mav.protocol import MavlinkLink, PymavlinkSession
-from mav.relay import LossyRelay
-from mav.signing import SigningKey, SigningKeyError, key_from_passphrase, key_from_text, load_signing_key
-from mav.standalone import StandaloneFleet
-from mav.transfer import DiscoveryError, MissionTimeout, TransferTiming
+from rendezvous.testing.relay import LossyRelay
+from rendezvous.testing.standalone import StandaloneFleet
 
 HEX = "00112233445566778899aabbccddeeff00112233445566778899aabbccddeeff"
 PASSPHRASE = "correct horse battery staple"

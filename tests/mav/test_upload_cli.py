@@ -5,18 +5,18 @@ vehicle endpoints on loopback; success, start together, failures named per vehic
 from __future__ import annotations
 
 import pytest
+from rendezvous.mav.gcs.compare import compare_missions
+from rendezvous.mav.gcs.vehicles import vehicles_toml
+from rendezvous.mav.missions.build import build_mission
+from rendezvous.mav.missions.formats import read_mission_file
+from rendezvous.mav.signing import key_from_text
+from rendezvous.mav.vehicle.endpoint import MAV_AUTOPILOT_ARDUPILOTMEGA
+from rendezvous.planner.assignment import assign
+from rendezvous.planner.guess import guess_plan
+from rendezvous.planner.plan_io import save_plan
+from rendezvous.planner.scenario import load_scenario
 
-from mav.compare import compare_missions
-from mav.endpoint import MAV_AUTOPILOT_ARDUPILOTMEGA
-from mav.export import read_mission_file
-from mav.mission import build_mission
-from mav.signing import key_from_text
-from mav.standalone import StandaloneFleet
-from mav.vehicles import vehicles_toml
-from planner.assignment import assign
-from planner.guess import guess_plan
-from planner.plan_io import save_plan
-from planner.scenario import load_scenario
+from rendezvous.testing.standalone import StandaloneFleet
 from tests.conftest import free_port
 
 HEX = "a1" * 32

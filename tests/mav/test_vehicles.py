@@ -3,8 +3,7 @@
 from __future__ import annotations
 
 import pytest
-
-from mav.vehicles import VehiclesError, load_vehicles, save_vehicles, vehicles_toml
+from rendezvous.mav.gcs.vehicles import VehiclesError, load_vehicles, save_vehicles, vehicles_toml
 
 GOOD = """
 [[vehicles]]

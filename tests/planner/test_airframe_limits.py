@@ -5,10 +5,9 @@ ends in formation, in the zone, when re-integrated in that wind."""
 from __future__ import annotations
 
 import numpy as np
-
-from planner import dynamics
-from planner.hierarchy import plan
-from planner.scenario import G, load_scenario, scenario_from_dict
+from rendezvous.planner import dynamics
+from rendezvous.planner.hierarchy import plan
+from rendezvous.planner.scenario import G, load_scenario, scenario_from_dict
 
 
 def j3cub(configs, **limits):  # noqa: ANN001

@@ -6,8 +6,7 @@ import itertools
 
 import numpy as np
 import pytest
-
-from planner.assignment import (
+from rendezvous.planner.assignment import (
     assign,
     cost_matrix,
     k_best,
@@ -15,10 +14,11 @@ from planner.assignment import (
     solve_hungarian,
     turning_radii,
 )
-from planner.dubins import shortest_path
-from planner.errors import InputError
-from planner.generate import ring_scenario
-from planner.scenario import load_scenario
+from rendezvous.planner.dubins import shortest_path
+from rendezvous.planner.scenario import load_scenario
+
+from rendezvous.infra.errors import InputError
+from rendezvous.testing.generate import ring_scenario
 
 
 def test_hungarian_equals_enumerate_on_random_instances():
@@ -96,7 +96,7 @@ def test_cli_assign_writes_json_and_png(configs, tmp_path, run_cli):
 
 
 def test_cli_refuses_enumerate_above_ten_uavs(tmp_path, run_cli):
-    from planner.generate import ring_scenario_dict
+    from rendezvous.testing.generate import ring_scenario_dict
     from tests.planner.test_scenario import _dump
 
     path = tmp_path / "ring11.toml"

@@ -7,8 +7,7 @@ import math
 import numpy as np
 import pytest
 from ompl import base as ob
-
-from planner.dubins import shortest, shortest_path
+from rendezvous.planner.dubins import shortest, shortest_path
 
 
 def ompl_length(q0, q1, radius):  # noqa: ANN001

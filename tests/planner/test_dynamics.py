@@ -5,10 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from rendezvous.planner import dynamics
+from rendezvous.planner.transcription import _CONTROL_MASK, _STATE_MASK
 from scipy.integrate import solve_ivp
-
-from planner import dynamics
-from planner.transcription import _CONTROL_MASK, _STATE_MASK
 
 
 def random_states(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

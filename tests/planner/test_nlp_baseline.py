@@ -9,12 +9,12 @@ import sys
 
 import numpy as np
 import pytest
+from rendezvous.planner.assignment import assign
+from rendezvous.planner.guess import initial_guess
+from rendezvous.planner.plan_io import Trajectory
+from rendezvous.planner.scenario import load_scenario, scenario_from_dict
 
-from planner.assignment import assign
-from planner.errors import InputError
-from planner.guess import initial_guess
-from planner.plan_io import Trajectory
-from planner.scenario import load_scenario, scenario_from_dict
+from rendezvous.infra.errors import InputError
 
 needs_casadi = pytest.mark.skipif(importlib.util.find_spec("casadi") is None,
                                   reason="casadi is not installed (pip install rendezvous[bench])")
@@ -46,7 +46,7 @@ def _f(s, u):
 @needs_casadi
 @pytest.mark.parametrize("objective", ["l2", "energy"])
 def test_straight_flight_needs_no_control(objective):
-    from planner.nlp_baseline import SMOOTHING, solve_nlp
+    from rendezvous.planner.nlp_baseline import SMOOTHING, solve_nlp
 
     # north at 30 m/s for 80 s lands exactly on the zone centre 2400 m ahead: u = 0 is optimal
     s = scenario_from_dict(_one_uav(), "<one uav>")
@@ -88,7 +88,7 @@ def _paper_pair() -> dict:
 @needs_casadi
 @pytest.mark.parametrize("case", ["first-2", "pair-1-6"])
 def test_two_uav_paper_case_satisfies_p5(case):
-    from planner.nlp_baseline import solve_nlp
+    from rendezvous.planner.nlp_baseline import solve_nlp
 
     if case == "first-2":
         s = load_scenario("configs/paper-v.toml").first(2)
@@ -147,7 +147,7 @@ def test_two_uav_paper_case_satisfies_p5(case):
 
 @needs_casadi
 def test_terminal_course_keeps_the_guess_multiple_of_two_pi():
-    from planner.nlp_baseline import solve_nlp
+    from rendezvous.planner.nlp_baseline import solve_nlp
 
     # heading west, the zone to the north: the guess turns right and ends at 2 pi, not 0
     s = scenario_from_dict(_one_uav(course_deg=270.0, zone=(2000.0, 300.0)), "<one uav west>")
@@ -164,7 +164,7 @@ def test_terminal_course_keeps_the_guess_multiple_of_two_pi():
 
 @needs_casadi
 def test_iteration_cap_is_reported_honestly():
-    from planner.nlp_baseline import solve_nlp
+    from rendezvous.planner.nlp_baseline import solve_nlp
 
     s = load_scenario("configs/paper-v.toml").first(2)
     a = assign(s)
@@ -174,7 +174,7 @@ def test_iteration_cap_is_reported_honestly():
 
 
 def test_inconsistent_arguments_are_input_errors():
-    from planner.nlp_baseline import solve_nlp
+    from rendezvous.planner.nlp_baseline import solve_nlp
 
     s = load_scenario("configs/paper-v.toml").first(2)
     a = assign(s)
@@ -186,7 +186,7 @@ def test_inconsistent_arguments_are_input_errors():
 
 
 def test_missing_casadi_says_how_to_install(monkeypatch):
-    from planner.nlp_baseline import solve_nlp
+    from rendezvous.planner.nlp_baseline import solve_nlp
 
     s = scenario_from_dict(_one_uav(), "<one uav>")
     a = assign(s)
@@ -198,7 +198,7 @@ def test_missing_casadi_says_how_to_install(monkeypatch):
 @needs_casadi
 @pytest.mark.slow
 def test_seven_uav_paper_v_case():
-    from planner.nlp_baseline import solve_nlp
+    from rendezvous.planner.nlp_baseline import solve_nlp
 
     s = load_scenario("configs/paper-v.toml")
     a = assign(s)
@@ -213,8 +213,9 @@ def test_seven_uav_paper_v_case():
 def test_progress_reports_iterations():
     import io
 
-    from planner.nlp_baseline import solve_nlp
-    from planner.progress import Progress
+    from rendezvous.planner.nlp_baseline import solve_nlp
+
+    from rendezvous.infra.progress import Progress
 
     s = scenario_from_dict(_one_uav(course_deg=270.0, zone=(2000.0, 300.0)), "<one uav west>")
     a = assign(s)

@@ -9,15 +9,14 @@ import math
 
 import numpy as np
 import pytest
+from rendezvous.planner import dynamics
+from rendezvous.planner.hierarchy import PlanOptions, plan
+from rendezvous.planner.lowlevel import LowLevelOptions
+from rendezvous.planner.plan_io import load_plan
+from rendezvous.planner.scenario import load_scenario, scenario_from_dict
+from rendezvous.planner.scp import ScpOptions
+from rendezvous.planner.transcription import TranscriptionOptions
 from scipy.integrate import solve_ivp
-
-from planner import dynamics
-from planner.hierarchy import PlanOptions, plan
-from planner.lowlevel import LowLevelOptions
-from planner.plan_io import load_plan
-from planner.scenario import load_scenario, scenario_from_dict
-from planner.scp import ScpOptions
-from planner.transcription import TranscriptionOptions
 
 
 def straight_scenario(**changes):  # noqa: ANN001

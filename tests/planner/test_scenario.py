@@ -8,9 +8,9 @@ import tomllib
 
 import numpy as np
 import pytest
+from rendezvous.planner.scenario import load_scenario, scenario_from_dict
 
-from planner.errors import ScenarioError
-from planner.scenario import load_scenario, scenario_from_dict
+from rendezvous.infra.errors import ScenarioError
 
 TABLE1 = {
     "v": [(0, 0), (-90, -60), (90, -60), (-180, -120), (180, -120), (-270, -180), (270, -180)],

@@ -5,13 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from planner.assignment import assign
-from planner.guess import initial_guess
-from planner.lowlevel import course_turns
-from planner.scenario import load_scenario
-from planner.solvers import ClarabelBackend, CvxpyBackend, OsqpBackend
-from planner.transcription import (
+from rendezvous.planner.assignment import assign
+from rendezvous.planner.guess import initial_guess
+from rendezvous.planner.lowlevel import course_turns
+from rendezvous.planner.scenario import load_scenario
+from rendezvous.planner.solvers import ClarabelBackend, CvxpyBackend, OsqpBackend
+from rendezvous.planner.transcription import (
     ALL_AVOIDANCE,
     NO_AVOIDANCE,
     Nominal,

@@ -1,4 +1,5 @@
-"""Helpers for the SITL tests: timed missions built by hand (generic encoding, like mav.mission)."""
+"""Helpers for the SITL tests: timed missions built by hand (generic encoding, like
+rendezvous.mav.missions.build)."""
 
 from __future__ import annotations
 
@@ -6,9 +7,8 @@ import math
 
 import numpy as np
 import pytest
-
-from mav.geodesy import horizontal_distances
-from mav.items import (
+from rendezvous.mav.missions.geodesy import horizontal_distances
+from rendezvous.mav.missions.items import (
     CMD_DO_CHANGE_SPEED,
     CMD_NAV_LOITER_UNLIM,
     CMD_NAV_WAYPOINT,
@@ -17,7 +17,7 @@ from mav.items import (
     SPEED_GROUNDSPEED,
     MissionItem,
 )
-from sim.localframe import LocalFrame
+from rendezvous.sim.localframe import LocalFrame
 
 
 def timed_items(points: np.ndarray, times: list[float], home: tuple[float, float, float],

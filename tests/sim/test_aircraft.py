@@ -8,10 +8,9 @@ from pathlib import Path
 
 import jsbsim
 import pytest
-
-import sim.aircraft as aircraft_module
-from sim.aircraft import Aircraft, AircraftSample, SimError, resolve_airframe
-from sim.localframe import LocalFrame
+import rendezvous.sim.aircraft as aircraft_module
+from rendezvous.sim.aircraft import Aircraft, AircraftSample, SimError, resolve_airframe
+from rendezvous.sim.localframe import LocalFrame
 
 ORIGIN = (47.397742, 8.545594, 488.0)
 

@@ -19,10 +19,10 @@ import tomllib
 
 import numpy as np
 import pytest
+from rendezvous.planner.scenario import load_scenario
+from rendezvous.sim.envelope import TrimBand, _edge_search, default_speeds
 
-from planner.scenario import load_scenario
-from sim.envelope import TrimBand, _edge_search, default_speeds
-from sim.envelope_io import merge_limits
+from rendezvous.workflows.envelope import merge_limits
 
 G = 9.80665
 SITL_ALTITUDE = 988.0  # m above sea level: h = 500 m over the paper configs' origin (488 m)
@@ -35,7 +35,7 @@ def within(measured: float, reference: float, rel: float = 0.10) -> bool:
 @pytest.fixture(scope="module")
 def j3cub(tmp_path_factory):
     """`rendezvous envelope J3Cub` at the SITL's altitude on a reduced grid, through the CLI."""
-    from planner.cli import main
+    from rendezvous.cli.main import main
 
     out = tmp_path_factory.mktemp("envelope") / "j3cub.toml"
     code = main(["envelope", "J3Cub", "--altitude", str(SITL_ALTITUDE), "--speeds", "21", "24", "30", "35",
@@ -222,7 +222,7 @@ def test_merge_replaces_the_limits_it_sets_and_keeps_the_rest():
 
 
 def test_merge_needs_a_limits_table():
-    from planner.errors import ScenarioError
+    from rendezvous.infra.errors import ScenarioError
 
     with pytest.raises(ScenarioError, match="limits"):
         merge_limits('name = "x"\n', "speed = [1.0, 2.0]\n", source="s.toml")
@@ -311,7 +311,7 @@ def test_default_j3cub_envelope_to_stdout(run_cli):
 @pytest.mark.slow
 def test_another_airframe_gets_a_consistent_envelope(tmp_path):
     """c172p: a different band (it needs ~25 m/s), same method, every cell flown and held."""
-    from sim.envelope import measure_envelope
+    from rendezvous.sim.envelope import measure_envelope
 
     env = measure_envelope("c172p", speeds=(30.0, 45.0, 60.0), trim_check=False)
     assert 22.0 < env.band.low < 28.0 and env.band.high > 60.0

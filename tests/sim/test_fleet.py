@@ -14,12 +14,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from rendezvous.mav.missions.build import build_missions
+from rendezvous.planner.scenario import load_scenario
+from rendezvous.sim.fleet import Fleet, FleetOptions
+from rendezvous.sim.fleetproc import FleetProcess, FleetProcessError
 
-from mav.mission import build_missions
-from planner.scenario import load_scenario
-from sim.fleet import Fleet, FleetOptions
-from sim.fleetproc import FleetProcess, FleetProcessError
-from sim.synthetic import synthetic_plan
+from rendezvous.testing.synthetic import synthetic_plan
 
 
 @pytest.fixture
@@ -126,9 +126,9 @@ def test_fleet_process_stops_by_itself_when_its_parent_dies(two):
     script = textwrap.dedent(f"""
         import os, sys
         sys.path.insert(0, {str(root)!r})
-        from planner.scenario import load_scenario
-        from sim.fleet import FleetOptions
-        from sim.fleetproc import FleetProcess
+        from rendezvous.planner.scenario import load_scenario
+        from rendezvous.sim.fleet import FleetOptions
+        from rendezvous.sim.fleetproc import FleetProcess
         sc = load_scenario({str(two.source)!r}).first(1)
         fp = FleetProcess(sc, FleetOptions(base_port=0, speed=None, hold=True), max_wall=60.0)
         fp.start()

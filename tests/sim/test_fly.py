@@ -2,7 +2,7 @@
 (pymavlink, verified by download) into the SITL fleet, flown and reported, through the real CLI.
 
 The report's figures are recomputed here from flight.csv (10 Hz), the exported missions and
-plan.json alone, by other means than sim.report (parabola through the squared distances for the
+plan.json alone, by other means than rendezvous.sim.report (parabola through the squared distances for the
 arrival, brute-force pair distances), and compared with report.json. A deliberately bad plan (two
 UAVs' trajectories swapped after planning) is flown too and must fail, saying so. Input errors and
 Ctrl-C leave nothing behind. The other configs, MAVSDK and unknown wind are under `-m slow`.
@@ -24,14 +24,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from rendezvous.mav.missions.build import build_missions
+from rendezvous.mav.missions.formats import read_qgc_plan
+from rendezvous.mav.missions.items import CMD_NAV_WAYPOINT
+from rendezvous.planner.plan_io import load_plan
+from rendezvous.sim.flightlog import CONTRACT_FIELDS
+from rendezvous.sim.localframe import LocalFrame
 
-from mav.export import read_qgc_plan
-from mav.items import CMD_NAV_WAYPOINT
-from mav.mission import build_missions
-from planner.cli import main
-from planner.plan_io import load_plan
-from sim.flightlog import CONTRACT_FIELDS
-from sim.localframe import LocalFrame
+from rendezvous.cli.main import main
 
 ROOT = Path(__file__).resolve().parents[2]
 V_CONFIG = ROOT / "configs" / "paper-v-j3cub.toml"
@@ -268,7 +268,7 @@ def _children(pid: int) -> list[int]:
         except OSError:
             continue
         ppid = int(stat.rsplit(")", 1)[1].split()[1])
-        if ppid == pid and b"sim.fleetproc" in cmd:
+        if ppid == pid and b"rendezvous.sim.fleetproc" in cmd:
             out.append(int(d.name))
     return out
 
@@ -276,7 +276,7 @@ def _children(pid: int) -> list[int]:
 def test_ctrl_c_stops_the_fleet_and_leaves_nothing_behind(flown, tmp_path):
     out = tmp_path / "x"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen([sys.executable, "-m", "planner.cli", "fly", str(V_CONFIG), "--plan",
+    proc = subprocess.Popen([sys.executable, "-m", "rendezvous.cli.main", "fly", str(V_CONFIG), "--plan",
                              str(flown["out"] / "plan.json"), "--out", str(out)],
                             cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lines: queue.Queue = queue.Queue()

@@ -1,11 +1,11 @@
-"""The SITL's fast local-frame conversion agrees with the mission code's (mav.geodesy, pymap3d)."""
+"""The SITL's fast local-frame conversion agrees with the mission code's (rendezvous.mav.missions.geodesy,
+pymap3d)."""
 
 from __future__ import annotations
 
 import numpy as np
-
-from mav.geodesy import geodetic_to_local, local_to_geodetic
-from sim.localframe import LocalFrame
+from rendezvous.mav.missions.geodesy import geodetic_to_local, local_to_geodetic
+from rendezvous.sim.localframe import LocalFrame
 
 ORIGIN = (47.397742, 8.545594, 488.0)
 

@@ -1,5 +1,5 @@
 """Seven J3Cubs of configs/paper-v-j3cub.toml flown in the SITL on missions that went through the
-real upload path (mav.upload.upload_all: pymavlink, verified by download, started together into
+real upload path (rendezvous.mav.gcs.upload.upload_all: pymavlink, verified by download, started together into
 a fleet process with a hold start). Slow: run with `pytest -m slow`.
 
 Figures seen (calm air unless said):
@@ -15,17 +15,17 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from rendezvous.mav.gcs.upload import Missions, UploadJob, upload_all
+from rendezvous.mav.gcs.vehicles import Vehicle
+from rendezvous.mav.links import parse_link
+from rendezvous.mav.missions.build import build_missions
+from rendezvous.planner.assignment import assign
+from rendezvous.planner.guess import guess_plan
+from rendezvous.planner.scenario import load_scenario
+from rendezvous.sim.fleet import FleetOptions
+from rendezvous.sim.fleetproc import FleetProcess
 
-from mav.links import parse_link
-from mav.mission import build_missions
-from mav.upload import Missions, UploadJob, upload_all
-from mav.vehicles import Vehicle
-from planner.assignment import assign
-from planner.guess import guess_plan
-from planner.scenario import load_scenario
-from sim.fleet import FleetOptions
-from sim.fleetproc import FleetProcess
-from sim.synthetic import synthetic_plan
+from rendezvous.testing.synthetic import synthetic_plan
 
 pytestmark = pytest.mark.slow
 

@@ -7,14 +7,14 @@ import math
 
 import numpy as np
 import pytest
+from rendezvous.mav.missions.build import MissionOptions, timed_mission
+from rendezvous.mav.missions.geodesy import home_of
+from rendezvous.mav.missions.schedule import recover_schedule
+from rendezvous.planner.scenario import load_scenario
+from rendezvous.sim.localframe import LocalFrame
+from rendezvous.sim.reference import fit_reference, reference_from_schedule
 
-from mav.geodesy import home_of
-from mav.mission import MissionOptions, timed_mission
-from mav.schedule import recover_schedule
-from planner.scenario import load_scenario
-from sim.localframe import LocalFrame
-from sim.reference import fit_reference, reference_from_schedule
-from sim.synthetic import flyable_trajectory, synthetic_plan
+from rendezvous.testing.synthetic import flyable_trajectory, synthetic_plan
 
 
 def square(side: float = 600.0, speeds=(27.0, 31.0, 26.0, 30.0, 28.0)):
@@ -79,7 +79,7 @@ def test_reference_from_mission_items_matches_the_plan_nodes(configs, autopilot)
 
 
 def test_too_few_timed_waypoints_give_no_reference():
-    from mav.schedule import Schedule, TimedWaypoint
+    from rendezvous.mav.missions.schedule import Schedule, TimedWaypoint
 
     one = Schedule(home=(47.4, 8.5, 500.0),
                    waypoints=(TimedWaypoint(1, 16, 47.4, 8.5, 600.0, 0.0, 0.0, None, 2.0),))

@@ -9,11 +9,9 @@ import math
 
 import numpy as np
 import pytest
-
-from planner.output import write_json
-from planner.scenario import VerifyConfig, load_scenario
-from sim.flightlog import FIELDS, FlightLog
-from sim.report import (
+from rendezvous.planner.scenario import VerifyConfig, load_scenario
+from rendezvous.sim.flightlog import FIELDS, FlightLog
+from rendezvous.sim.report import (
     REPORT_FORMAT,
     check_lines,
     closest_approach,
@@ -23,6 +21,8 @@ from sim.report import (
     planned_track,
 )
 
+from rendezvous.infra.output import write_json
+
 CONTRACT_KEYS = {"format", "pass", "checks", "arrival_time_s", "arrival_spread_s", "formation_error_m",
                  "min_separation_m", "min_obstacle_clearance_m", "tracking_error_m", "wall_time_s"}
 
@@ -30,8 +30,9 @@ CONTRACT_KEYS = {"format", "pass", "checks", "arrival_time_s", "arrival_spread_s
 @pytest.fixture(scope="module")
 def plan(configs_dir):
     """The planner's converged plan of the paper V J3Cub case (about 1.5 s)."""
-    from planner.commands import run_plan
-    from planner.hierarchy import PlanOptions
+    from rendezvous.planner.hierarchy import PlanOptions
+
+    from rendezvous.workflows.plan import run_plan
 
     sc = load_scenario(configs_dir / "paper-v-j3cub.toml")
     p = run_plan(sc, PlanOptions(), quiet=True)
@@ -193,7 +194,7 @@ def test_closest_approach_is_interpolated_between_samples():
 def test_report_is_json_without_infinities_and_lines_name_every_check(plan, track, tmp_path):
     t, p = flown_as_planned(plan, track)
     one = plan.scenario.first(1)
-    from planner.plan_io import Plan, Trajectory
+    from rendezvous.planner.plan_io import Plan, Trajectory
 
     tr = plan.trajectories[0]
     single = Plan(scenario=one.with_changes(obstacles=()), status="converged", objective=0.0,

@@ -10,9 +10,9 @@ import sys
 import time
 from pathlib import Path
 
-from mav.links import parse_link
-from mav.protocol import MavlinkLink, PymavlinkSession
-from mav.vehicles import load_vehicles
+from rendezvous.mav.gcs.protocol import MavlinkLink, PymavlinkSession
+from rendezvous.mav.gcs.vehicles import load_vehicles
+from rendezvous.mav.links import parse_link
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -39,7 +39,7 @@ def free_base_port(n: int) -> int:
 def test_sitl_serves_vehicles_writes_the_vehicles_file_and_stops_on_ctrl_c(configs, tmp_path):
     base = free_base_port(7)
     vehicles_file = tmp_path / "vehicles.toml"
-    proc = subprocess.Popen([sys.executable, "-m", "planner.cli", "sitl",
+    proc = subprocess.Popen([sys.executable, "-m", "rendezvous.cli.main", "sitl",
                              str(configs / "paper-v-j3cub.toml"), "--base-port", str(base),
                              "--speed", "1", "--vehicles", str(vehicles_file)],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

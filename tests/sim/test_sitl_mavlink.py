@@ -1,5 +1,5 @@
 """SITL vehicles with real MAVLink clients over UDP on 127.0.0.1: MAVSDK (MissionRaw) and our own
-pymavlink client (mav.protocol) upload, download, start and watch MISSION_ITEM_REACHED; the
+pymavlink client (rendezvous.mav.gcs.protocol) upload, download, start and watch MISSION_ITEM_REACHED; the
 J3Cub flies a timed square mission on time.
 
 Figures seen for the square (600 m side, legs at 27/31/26/30/28 m/s, +10 m on leg 2, calm air,
@@ -16,14 +16,13 @@ import time
 
 import numpy as np
 import pytest
-
-from mav.items import CMD_NAV_LOITER_UNLIM, CMD_NAV_WAYPOINT
-from mav.links import parse_link
-from mav.protocol import MavlinkLink, PymavlinkSession
-from planner.scenario import load_scenario
-from sim.fleet import FleetOptions
-from sim.fleetproc import FleetProcess
-from sim.localframe import LocalFrame
+from rendezvous.mav.gcs.protocol import MavlinkLink, PymavlinkSession
+from rendezvous.mav.links import parse_link
+from rendezvous.mav.missions.items import CMD_NAV_LOITER_UNLIM, CMD_NAV_WAYPOINT
+from rendezvous.planner.scenario import load_scenario
+from rendezvous.sim.fleet import FleetOptions
+from rendezvous.sim.fleetproc import FleetProcess
+from rendezvous.sim.localframe import LocalFrame
 
 
 def one_uav(configs):

@@ -5,19 +5,19 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from mav.endpoint import (
+from rendezvous.mav.missions.build import build_missions
+from rendezvous.mav.missions.items import CMD_DO_CHANGE_SPEED
+from rendezvous.mav.vehicle.endpoint import (
     MAV_RESULT_ACCEPTED,
     MAV_RESULT_DENIED,
     MISSION_STATE_ACTIVE,
     MISSION_STATE_NOT_STARTED,
     MISSION_STATE_PAUSED,
 )
-from mav.items import CMD_DO_CHANGE_SPEED
-from mav.mission import build_missions
-from planner.scenario import load_scenario
-from sim.fleet import Fleet, FleetOptions
-from sim.synthetic import synthetic_plan
+from rendezvous.planner.scenario import load_scenario
+from rendezvous.sim.fleet import Fleet, FleetOptions
+
+from rendezvous.testing.synthetic import synthetic_plan
 
 
 @pytest.fixture

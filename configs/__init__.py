@@ -1,0 +1,2 @@
+"""Scenario files and aircraft models shipped with rendezvous (package data, read with
+importlib.resources)."""

@@ -1,0 +1,80 @@
+"""Is the mission a vehicle holds the one we uploaded? Comparison with the autopilots' rounding.
+
+Autopilots store what they receive in their own formats: params as float32 (all of them),
+ArduPilot altitudes in centimetres, waypoint radii as whole metres (one byte), and it
+overwrites item 0 with its home position; some report the integer frame (GLOBAL_INT) as the
+float one (GLOBAL) or back. `compare_missions` returns the differences that matter, as
+readable lines (empty: equal), under the tolerances of `Tolerance.for_autopilot(name)`.
+The `current` flag is not compared (vehicles move it as they fly).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from rendezvous.mav.missions.items import MissionItem
+from rendezvous.mav.wire import FRAME_EQUIVALENT, GLOBAL_FRAMES, f32
+
+
+@dataclass(frozen=True)
+class Tolerance:
+    param_abs: float = 0.0  # on top of float32 rounding
+    param_rel: float = 1e-6
+    z_abs: float = 1e-3  # m
+    xy_units: int = 1  # deg * 1e7 (1 = 1.1 cm)
+    skip_home: bool = False  # ignore item 0 of the mission type
+
+    @classmethod
+    def for_autopilot(cls, autopilot: str) -> Tolerance:
+        if autopilot == "ardupilot":
+            return cls(param_abs=0.5, z_abs=0.01, xy_units=1, skip_home=True)
+        return cls()
+
+
+def _close(a: float, b: float, tol: Tolerance) -> bool:
+    if math.isnan(a) or math.isnan(b):
+        return math.isnan(a) and math.isnan(b)
+    a, b = f32(a), f32(b)
+    return abs(a - b) <= tol.param_abs + tol.param_rel * max(1.0, abs(a), abs(b))
+
+
+def compare_missions(sent: list[MissionItem], got: list[MissionItem], autopilot: str = "generic",
+                     tolerance: Tolerance | None = None, limit: int = 10) -> list[str]:
+    """Differences between the uploaded and the downloaded items (at most `limit` lines)."""
+    tol = tolerance or Tolerance.for_autopilot(autopilot)
+    out: list[str] = []
+    if len(sent) != len(got):
+        out.append(f"{len(got)} items on the vehicle, {len(sent)} uploaded")
+        return out
+    for i, (a, b) in enumerate(zip(sent, got, strict=True)):
+        if i == 0 and tol.skip_home and a.mission_type == 0:
+            continue
+        where = f"item {i}"
+        if b.seq != i:
+            out.append(f"{where}: seq {b.seq}")
+        if a.command != b.command:
+            out.append(f"{where}: command {b.command}, uploaded {a.command}")
+            continue
+        if FRAME_EQUIVALENT.get(a.frame, a.frame) != FRAME_EQUIVALENT.get(b.frame, b.frame):
+            out.append(f"{where}: frame {b.frame}, uploaded {a.frame}")
+        if a.autocontinue != b.autocontinue:
+            out.append(f"{where}: autocontinue {b.autocontinue}, uploaded {a.autocontinue}")
+        if a.mission_type != b.mission_type:
+            out.append(f"{where}: mission_type {b.mission_type}, uploaded {a.mission_type}")
+        for k in range(1, 5):
+            pa, pb = getattr(a, f"param{k}"), getattr(b, f"param{k}")
+            if not _close(pa, pb, tol):
+                out.append(f"{where}: param{k} {pb!r}, uploaded {pa!r}")
+        if a.frame in GLOBAL_FRAMES:
+            if abs(a.x - b.x) > tol.xy_units or abs(a.y - b.y) > tol.xy_units:
+                out.append(f"{where}: position ({b.x}, {b.y}) deg*1e7, uploaded ({a.x}, {a.y})")
+        elif a.x != b.x or a.y != b.y:
+            out.append(f"{where}: x/y ({b.x}, {b.y}), uploaded ({a.x}, {a.y})")
+        za, zb = f32(a.z), f32(b.z)
+        if not (math.isnan(za) and math.isnan(zb)) and not abs(za - zb) <= tol.z_abs + 1e-6 * abs(za):
+            out.append(f"{where}: z {zb!r}, uploaded {za!r}")
+        if len(out) >= limit:
+            out.append("...")
+            break
+    return out[: limit + 1]

@@ -1,0 +1,287 @@
+"""Upload every UAV's mission in parallel, verify each by download, and start them together.
+
+`upload_all(jobs, ...)` runs one thread per vehicle, on the pymavlink client
+(`rendezvous.mav.gcs.protocol`) or
+MAVSDK (`rendezvous.mav.gcs.mavsdk_backend`); vehicles that share a connection share one link. For each
+vehicle: discovery by HEARTBEAT (`discovery_timeout`), the autopilot decided (vehicles file, else
+the caller's choice, else the HEARTBEAT's autopilot field), the mission built for it by the job's
+`build(autopilot)`, then for the fence (when asked) and the mission: upload, download, compare
+with the autopilot's rounding (`rendezvous.mav.gcs.compare`). A transfer that times out is tried again (up to
+`attempts` times: the vehicle keeps its previous list meanwhile) while the vehicle's HEARTBEAT is
+still heard; a refusal, or a vehicle gone silent, ends it at once.
+
+With `start`: each vehicle is armed if its HEARTBEAT says it is not (retried while the
+autopilot refuses), its current item set to the first mission item (1 on ArduPilot, whose item 0
+is home), and then waits at a gate. When every vehicle has arrived at the gate, all threads are
+released at the same moment and each sends its start at once: MAV_CMD_MISSION_START (generic,
+PX4) or DO_SET_MODE AUTO (ArduPilot); MAVSDK's `start_mission()` with --backend mavsdk. Each
+report has when its start went out and when the vehicle acknowledged, from the release. If any
+vehicle failed before the gate, none is started: a formation rendezvous needs all of them.
+
+Progress of every vehicle is shown on one line (`rendezvous.infra.progress.Progress`).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from rendezvous.mav.gcs.compare import compare_missions
+from rendezvous.mav.gcs.transfer import CommandError, MissionTimeout, TransferTiming, VerifyError
+from rendezvous.mav.gcs.vehicles import Vehicle
+from rendezvous.mav.missions.items import MISSION_TYPE_FENCE, MISSION_TYPE_MISSION, MissionItem
+from rendezvous.mav.wire import command_result_name, mission_type_name
+
+BACKENDS = ("pymavlink", "mavsdk")
+SILENT_AFTER = 2.5  # s without a HEARTBEAT: a timed-out transfer is not tried again
+
+
+@dataclass
+class Missions:
+    """What one vehicle gets."""
+
+    mission: list[MissionItem]
+    fence: list[MissionItem] | None = None
+
+
+@dataclass
+class UploadJob:
+    vehicle: Vehicle
+    build: Callable[[str], Missions]  # autopilot name -> the items for it
+
+
+@dataclass
+class VehicleReport:
+    uav: int
+    label: str
+    ok: bool = False
+    stage: str = "waiting"  # connect, build, fence, upload, verify, arm, start, done
+    error: str = ""
+    autopilot: str = ""
+    items: int = 0
+    fence_items: int = 0
+    attempts: int = 0
+    connect_s: float = 0.0
+    upload_s: float = 0.0
+    verify_s: float = 0.0
+    verified: bool = False  # the mission (and fence) read back equal
+    held_back: bool = False  # verified and ready, not started because another vehicle failed
+    armed_by_us: bool = False
+    started: bool = False
+    start_result: int | None = None
+    start_sent_s: float | None = None  # after the release of the start gate
+    start_ack_s: float | None = None
+    progress: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def total_s(self) -> float:
+        return self.connect_s + self.upload_s + self.verify_s
+
+
+class StartGate:
+    """Releases every vehicle that arrived ready at one moment, once all vehicles have arrived."""
+
+    def __init__(self, parties: int) -> None:
+        self.parties = parties
+        self._cond = threading.Condition()
+        self._arrived = 0
+        self._failed: list[str] = []
+        self.released_at: float | None = None
+
+    def arrive(self, ready: bool, label: str = "", timeout: float | None = None) -> float | None:
+        """Arrive (ready or failed); returns the release time when all are ready, else None."""
+        with self._cond:
+            self._arrived += 1
+            if not ready:
+                self._failed.append(label)
+            if self._arrived >= self.parties:
+                self.released_at = time.monotonic()
+                self._cond.notify_all()
+            else:
+                self._cond.wait_for(lambda: self._arrived >= self.parties, timeout)
+            if not ready or self._failed or self.released_at is None:
+                return None
+            return self.released_at
+
+    @property
+    def failed(self) -> list[str]:
+        return list(self._failed)
+
+
+def upload_verified(session: Any, items: list[MissionItem], mission_type: int, autopilot: str,
+                    attempts: int, report: VehicleReport) -> None:
+    """Upload, download, compare; again on a timeout or a difference, up to `attempts` times."""
+    last: Exception | None = None
+    name = mission_type_name(mission_type)
+    for attempt in range(1, attempts + 1):
+        report.attempts += 1
+
+        def show(done: int, total: int, what: str = "upload", attempt: int = attempt) -> None:
+            report.progress = f"{what} {name} {done}/{total}" + (f" (try {attempt})" if attempt > 1 else "")
+
+        try:
+            report.stage = "upload" if mission_type == MISSION_TYPE_MISSION else "fence"
+            t0 = time.monotonic()
+            session.upload(items, mission_type, progress=show)
+            t1 = time.monotonic()
+            report.upload_s += t1 - t0
+            report.stage = "verify"
+            got = session.download(mission_type, progress=lambda d, t: show(d, t, "verify"))
+            report.verify_s += time.monotonic() - t1
+        except MissionTimeout as exc:
+            last = exc
+            heard = session.last_heard() if hasattr(session, "last_heard") else 0.0
+            if heard is None or heard > SILENT_AFTER:
+                quiet = "never" if heard is None else f"{heard:.1f} s ago"
+                raise MissionTimeout(f"{exc}; the vehicle has gone silent (last HEARTBEAT {quiet}), "
+                                     "not trying again") from None
+            continue
+        diffs = compare_missions(items, got, autopilot)
+        if not diffs:
+            return
+        last = VerifyError(f"{report.label}: the {name} read back differs from the one uploaded: "
+                           + "; ".join(diffs[:3]), diffs)
+    assert last is not None
+    raise last
+
+
+def _open_links(jobs: list[UploadJob], backend: str, signing: Any) -> dict[str, Any]:
+    links: dict[str, Any] = {}
+    for job in jobs:
+        key = job.vehicle.link.key
+        if key in links:
+            continue
+        if backend == "mavsdk":
+            from rendezvous.mav.gcs.mavsdk_backend import MavsdkLink
+
+            links[key] = MavsdkLink(job.vehicle.link)
+        else:
+            from rendezvous.mav.gcs.protocol import MavlinkLink
+
+            links[key] = MavlinkLink(job.vehicle.link, signing=signing)
+    return links
+
+
+def _session(link: Any, vehicle: Vehicle, backend: str, timing: TransferTiming | None) -> Any:
+    if backend == "mavsdk":
+        from rendezvous.mav.gcs.mavsdk_backend import MavsdkSession
+
+        return MavsdkSession(link, vehicle.system_id, vehicle.label)
+    from rendezvous.mav.gcs.protocol import PymavlinkSession
+
+    return PymavlinkSession(link, vehicle.system_id, vehicle.component_id, vehicle.label, timing)
+
+
+def _first_item(autopilot: str, items: list[MissionItem]) -> int:
+    return 1 if autopilot == "ardupilot" and len(items) > 1 else 0
+
+
+def _run_vehicle(job: UploadJob, session: Any, report: VehicleReport, *, autopilot: str | None, fence: bool,
+                 start: bool, gate: StartGate | None, discovery_timeout: float, arm_timeout: float,
+                 attempts: int) -> None:
+    at_gate = False
+    try:
+        report.stage = "connect"
+        t0 = time.monotonic()
+        info = session.connect(discovery_timeout)
+        report.connect_s = time.monotonic() - t0
+        ap = job.vehicle.autopilot or autopilot or info.autopilot_name
+        report.autopilot = ap
+        report.stage = "build"
+        missions = job.build(ap)
+        report.items = len(missions.mission)
+        if fence and missions.fence:
+            report.fence_items = len(missions.fence)
+            upload_verified(session, missions.fence, MISSION_TYPE_FENCE, ap, attempts, report)
+        upload_verified(session, missions.mission, MISSION_TYPE_MISSION, ap, attempts, report)
+        report.verified = True
+        report.progress = "verified"
+        if not start:
+            report.stage = "done"
+            report.ok = True
+            return
+        report.stage = "arm"
+        if not session.is_armed():
+            session.arm(arm_timeout)
+            report.armed_by_us = True
+        report.stage = "start"
+        session.set_current(_first_item(ap, missions.mission))
+        report.progress = "ready to start"
+        at_gate = True
+        assert gate is not None
+        released = gate.arrive(True, report.label)
+        if released is None:
+            report.held_back = True
+            report.error = ("not started: " + ", ".join(gate.failed) + " failed") if gate.failed else \
+                "not started: the start gate timed out"
+            report.progress = "not started"
+            return
+        report.start_sent_s = time.monotonic() - released
+        result = session.start(ap)
+        report.start_ack_s = time.monotonic() - released
+        report.start_result = result
+        if result != 0:
+            raise CommandError(f"{report.label}: start refused: {command_result_name(result)}", 0, result)
+        report.started = True
+        report.stage = "done"
+        report.progress = "started"
+        report.ok = True
+    except Exception as exc:  # reported per vehicle; the others go on
+        report.error = str(exc) or type(exc).__name__
+        report.progress = f"failed ({report.stage})"
+        if gate is not None and not at_gate:
+            gate.arrive(False, report.label)
+    finally:
+        if gate is not None and not at_gate and not report.error:
+            gate.arrive(False, report.label)
+
+
+def upload_all(jobs: list[UploadJob], *, backend: str = "pymavlink", autopilot: str | None = None,
+               fence: bool = False, start: bool = False, discovery_timeout: float = 10.0,
+               arm_timeout: float = 30.0, signing: Any = None, timing: TransferTiming | None = None,
+               attempts: int = 3, progress: Any = None) -> list[VehicleReport]:
+    """Upload (and verify, and optionally start) every job in parallel; one report per job."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}")
+    if backend == "mavsdk" and signing is not None:
+        raise ValueError("MAVSDK has no MAVLink2 signing: use the pymavlink backend with a signing key")
+    reports = [VehicleReport(uav=j.vehicle.uav, label=j.vehicle.label) for j in jobs]
+    links = _open_links(jobs, backend, signing)
+    gate = StartGate(len(jobs)) if start else None
+    sessions: list[Any] = []
+    threads = []
+    try:
+        for job, report in zip(jobs, reports, strict=True):
+            session = _session(links[job.vehicle.link.key], job.vehicle, backend, timing)
+            sessions.append(session)
+            t = threading.Thread(target=_run_vehicle, args=(job, session, report),
+                                 kwargs=dict(autopilot=autopilot, fence=fence, start=start, gate=gate,
+                                             discovery_timeout=discovery_timeout, arm_timeout=arm_timeout,
+                                             attempts=attempts),
+                                 name=f"upload UAV {job.vehicle.uav}", daemon=True)
+            threads.append(t)
+        for t in threads:
+            t.start()
+        while any(t.is_alive() for t in threads):
+            if progress is not None:
+                progress.update(" | ".join(f"UAV {r.uav} {r.progress or r.stage}" for r in reports))
+            for t in threads:
+                t.join(timeout=0.1)
+                if t.is_alive():
+                    break
+    finally:
+        for s in sessions:
+            try:
+                s.close()
+            except Exception:
+                pass
+        for link in links.values():
+            link.close()
+    if progress is not None:
+        ok = sum(r.ok for r in reports)
+        progress.done(f"{ok} of {len(reports)} vehicles " + ("started" if start else "verified"))
+    return reports

@@ -1,0 +1,1 @@
+"""Missions: timed MAVLink items from trajectories, their geodesy, fences, schedules and file formats."""

@@ -1,0 +1,1 @@
+"""The vehicle side of the link: a MAVLink endpoint per vehicle and its mission server."""

@@ -1,0 +1,1 @@
+"""rendezvous: formation rendezvous planning for fixed-wing UAVs."""

@@ -1,0 +1,1 @@
+"""Benchmarks (`rendezvous bench TARGET`): timings and figures against the stated targets."""

@@ -1,0 +1,1 @@
+"""Pictures (matplotlib, Agg): plans, missions, SITL tracks, flights and envelopes."""

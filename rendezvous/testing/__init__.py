@@ -1,0 +1,2 @@
+"""Helpers for tests and benchmarks: generated scenarios, a lossy UDP relay, stand-alone endpoints,
+synthetic plans."""

@@ -1,0 +1,1 @@
+"""Stages with their files: planning, exporting and flying end to end, writing JSON, CSV and pictures."""
