@@ -31,17 +31,21 @@ def assemble(root: Path, target: Path) -> None:
                         ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
 
 
+def lint(tree: Path, config: Path, capture: bool = False) -> subprocess.CompletedProcess:
+    """Run lint-imports with `config` on an assembled `tree` (see `assemble`)."""
+    command = [str(Path(sys.executable).with_name("lint-imports")), str(config), "--no-cache"]
+    return subprocess.run(command, cwd=tree, env={**os.environ, "PYTHONPATH": str(tree)},
+                          capture_output=capture, text=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--root", type=Path, default=Path(__file__).resolve().parents[1])
     args = parser.parse_args(argv)
     root = args.root.resolve()
-    lint = Path(sys.executable).with_name("lint-imports")
     with tempfile.TemporaryDirectory(prefix="rendezvous-imports-") as tmp:
         assemble(root, Path(tmp))
-        env = {**os.environ, "PYTHONPATH": tmp}
-        return subprocess.run([str(lint), str(root / "pyproject.toml"), "--no-cache"],
-                              cwd=tmp, env=env).returncode
+        return lint(Path(tmp), root / "pyproject.toml").returncode
 
 
 if __name__ == "__main__":

@@ -26,6 +26,7 @@ recompute each figure from flight.csv on its own.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -312,3 +313,129 @@ def summary_figures(report: dict[str, Any]) -> dict[str, Any]:
             "min_obstacle_clearance_m": report["min_obstacle_clearance_m"],
             "failed": list(report.get("failed", []))}
 
+
+
+# ------------------------------------------------------------------------------------------------
+# the typed report
+
+
+@dataclass(frozen=True)
+class Check:
+    """One verdict of a report: the measured value against its limit (`CHECKS` says which way)."""
+
+    name: str
+    value: float | None
+    limit: float
+    passed: bool
+
+    def to_json(self) -> dict[str, Any]:
+        return {"value": self.value, "limit": self.limit, "pass": self.passed}
+
+
+@dataclass(frozen=True)
+class UavFigures:
+    """One UAV's figures in a report (keys of `report.json`'s `uavs` entry)."""
+
+    point: int
+    arrival_time_s: float
+    arrival_delay_s: float
+    arrival_distance_m: float
+    formation_error_m: float
+    tracking_rms_m: float
+    tracking_max_m: float
+    position_at_rendezvous_time_m: tuple[float, float, float]
+    rendezvous_point_m: tuple[float, float, float]
+    rendezvous_seq: int | None = None
+    rendezvous_reached_s: float | None = None
+
+
+@dataclass(frozen=True)
+class Report:
+    """A closed-loop flight's verdict: `report.json` as a typed object.
+
+    `Report.from_json(d)` reads the JSON form (as `flight_report` makes it and `report.json` holds
+    it); `to_json()` gives it back key for key, so a report read and written again is unchanged.
+    Keys that this class does not type (later extensions) are kept in `more`.
+    """
+
+    passed: bool
+    checks: dict[str, Check]
+    uavs: dict[int, UavFigures]
+    arrival_spread_s: float
+    formation_error_rms_m: float
+    formation_error_max_m: float
+    min_separation_m: float | None
+    min_separation_uavs: tuple[int, ...]
+    min_separation_t_s: float | None
+    min_obstacle_clearance_m: float | None
+    scenario: str
+    rendezvous_time_s: float
+    failed: tuple[str, ...]
+    wall_time_s: dict[str, float] = field(default_factory=dict)
+    obstacle_clearance_at: dict[str, Any] | None = None
+    plan: dict[str, Any] = field(default_factory=dict)
+    flight: dict[str, Any] = field(default_factory=dict)
+    more: dict[str, Any] = field(default_factory=dict)
+    format: str = REPORT_FORMAT
+
+    _KEYS = ("format", "pass", "checks", "arrival_time_s", "arrival_spread_s", "formation_error_m",
+             "min_separation_m", "min_obstacle_clearance_m", "tracking_error_m", "wall_time_s",
+             "scenario", "rendezvous_time_s", "failed", "obstacle_clearance_at", "uavs", "plan",
+             "flight")
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> Report:
+        uavs = {}
+        for key, u in d["uavs"].items():
+            tr = d["tracking_error_m"][key]
+            uavs[int(key)] = UavFigures(
+                point=int(u["point"]), arrival_time_s=float(d["arrival_time_s"][key]),
+                arrival_delay_s=float(u["arrival_delay_s"]),
+                arrival_distance_m=float(u["arrival_distance_m"]),
+                formation_error_m=float(u["formation_error_m"]), tracking_rms_m=float(tr["rms"]),
+                tracking_max_m=float(tr["max"]),
+                position_at_rendezvous_time_m=tuple(u["position_at_rendezvous_time_m"]),
+                rendezvous_point_m=tuple(u["rendezvous_point_m"]),
+                rendezvous_seq=u.get("rendezvous_seq"), rendezvous_reached_s=u.get("rendezvous_reached_s"))
+        ms = d["min_separation_m"]
+        return cls(
+            passed=bool(d["pass"]),
+            checks={n: Check(n, c["value"], c["limit"], bool(c["pass"])) for n, c in d["checks"].items()},
+            uavs=uavs, arrival_spread_s=float(d["arrival_spread_s"]),
+            formation_error_rms_m=float(d["formation_error_m"]["rms"]),
+            formation_error_max_m=float(d["formation_error_m"]["max"]),
+            min_separation_m=ms["value"], min_separation_uavs=tuple(ms["uavs"]), min_separation_t_s=ms["t_s"],
+            min_obstacle_clearance_m=d["min_obstacle_clearance_m"], scenario=d["scenario"],
+            rendezvous_time_s=float(d["rendezvous_time_s"]), failed=tuple(d["failed"]),
+            wall_time_s=dict(d.get("wall_time_s", {})), obstacle_clearance_at=d.get("obstacle_clearance_at"),
+            plan=dict(d.get("plan", {})), flight=dict(d.get("flight", {})),
+            more={k: v for k, v in d.items() if k not in cls._KEYS}, format=d.get("format", REPORT_FORMAT))
+
+    def to_json(self) -> dict[str, Any]:
+        per_uav = {}
+        for u, f in self.uavs.items():
+            entry: dict[str, Any] = {
+                "point": f.point, "arrival_delay_s": f.arrival_delay_s,
+                "arrival_distance_m": f.arrival_distance_m,
+                "formation_error_m": f.formation_error_m,
+                "position_at_rendezvous_time_m": list(f.position_at_rendezvous_time_m),
+                "rendezvous_point_m": list(f.rendezvous_point_m)}
+            if f.rendezvous_seq is not None or "rendezvous_reached" in self.checks:
+                entry["rendezvous_seq"] = f.rendezvous_seq
+                entry["rendezvous_reached_s"] = f.rendezvous_reached_s
+            per_uav[str(u)] = entry
+        return {
+            "format": self.format, "pass": self.passed,
+            "checks": {n: c.to_json() for n, c in self.checks.items()},
+            "arrival_time_s": {str(u): f.arrival_time_s for u, f in self.uavs.items()},
+            "arrival_spread_s": self.arrival_spread_s,
+            "formation_error_m": {"rms": self.formation_error_rms_m, "max": self.formation_error_max_m},
+            "min_separation_m": {"value": self.min_separation_m, "uavs": list(self.min_separation_uavs),
+                                 "t_s": self.min_separation_t_s},
+            "min_obstacle_clearance_m": self.min_obstacle_clearance_m,
+            "tracking_error_m": {str(u): {"rms": f.tracking_rms_m, "max": f.tracking_max_m}
+                                 for u, f in self.uavs.items()},
+            "wall_time_s": dict(self.wall_time_s), "scenario": self.scenario,
+            "rendezvous_time_s": self.rendezvous_time_s, "failed": list(self.failed),
+            "obstacle_clearance_at": self.obstacle_clearance_at, "uavs": per_uav, "plan": dict(self.plan),
+            "flight": dict(self.flight), **self.more}

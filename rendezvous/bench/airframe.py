@@ -18,11 +18,10 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from rendezvous.planner.scenario import load_scenario
-
 from rendezvous.infra.output import write_json
 from rendezvous.infra.progress import Progress
 from rendezvous.infra.resources import config_path
+from rendezvous.planner.scenario import load_scenario
 
 CONFIGS = tuple(config_path(f"paper-{s}-j3cub.toml") for s in ("v", "line", "column"))
 TARGETS = {"calm": {"arrival_spread_s": 0.3, "formation_error_m": 5.0},
@@ -31,7 +30,6 @@ TARGETS = {"calm": {"arrival_spread_s": 0.3, "formation_error_m": 5.0},
 
 def run(configs: list[Path], wind: tuple[float, float], out: Path) -> int:
     from rendezvous.sim.report import summary_figures
-
     from rendezvous.workflows.fly import FlyOptions, fly
 
     rows: list[dict[str, Any]] = []

@@ -7,9 +7,9 @@ import time
 from pathlib import Path
 
 import numpy as np
-from rendezvous.planner.assignment import ENUMERATE_MAX_N, cost_matrix, solve_enumerate, solve_hungarian
 
 from rendezvous.infra.output import write_json
+from rendezvous.planner.assignment import ENUMERATE_MAX_N, cost_matrix, solve_enumerate, solve_hungarian
 from rendezvous.testing.generate import ring_scenario
 
 PAPER_ENUMERATION_S = {7: 0.002, 8: 0.025, 9: 0.25, 10: 2.7}  # MATLAB, i5-2310, the paper's text

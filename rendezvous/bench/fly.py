@@ -41,7 +41,6 @@ def _meets(fig: dict[str, Any]) -> dict[str, bool]:
 
 def _fly_case(scenario: Any, plan: Any, wind: tuple[float, float], out: Path) -> dict[str, Any]:
     from rendezvous.sim.report import summary_figures, uav_table
-
     from rendezvous.workflows.fly import FlyOptions, fly
 
     t0 = time.perf_counter()
@@ -127,7 +126,6 @@ def _plot(cases: list[dict[str, Any]], path: Path) -> None:
 def run(configs: list[Path] | None, winds: list[list[float]] | None, demo: bool, out: Path) -> int:
     from rendezvous.planner.hierarchy import PlanOptions
     from rendezvous.planner.scenario import load_scenario
-
     from rendezvous.workflows.plan import run_plan
 
     paths = [Path(p) for p in (configs or DEFAULT_CONFIGS)]

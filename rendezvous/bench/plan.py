@@ -14,11 +14,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-from rendezvous.planner.scenario import Scenario, load_scenario
-
 from rendezvous.infra.output import write_json
 from rendezvous.infra.progress import Progress
 from rendezvous.infra.resources import configs_dir
+from rendezvous.planner.scenario import Scenario, load_scenario
 from rendezvous.testing.generate import ring_scenario
 
 CONFIGS = configs_dir()

@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from rendezvous.infra.output import write_json
 from rendezvous.mav.gcs.compare import compare_missions
 from rendezvous.mav.gcs.upload import Missions, UploadJob, upload_all
 from rendezvous.mav.gcs.vehicles import Vehicle
@@ -28,8 +29,6 @@ from rendezvous.mav.vehicle.endpoint import (
     MAV_AUTOPILOT_GENERIC,
     MAV_AUTOPILOT_PX4,
 )
-
-from rendezvous.infra.output import write_json
 from rendezvous.testing.relay import LossyRelay
 from rendezvous.testing.standalone import StandaloneFleet
 

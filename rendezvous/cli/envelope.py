@@ -73,9 +73,8 @@ def register(sub: Any, bench: Any) -> None:
 
 
 def _measure(args: argparse.Namespace, quiet: bool):  # noqa: ANN202 - an Envelope
-    from rendezvous.sim.envelope import measure_envelope
-
     from rendezvous.infra.progress import Progress
+    from rendezvous.sim.envelope import measure_envelope
 
     progress = Progress("envelope", quiet=quiet)
     return measure_envelope(args.airframe, altitude=args.altitude,

@@ -21,10 +21,9 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from rendezvous.mav.missions.items import AUTOPILOTS
-
 from rendezvous.cli.args import number
 from rendezvous.infra.resources import config_path
+from rendezvous.mav.missions.items import AUTOPILOTS
 
 DEMO_SCENARIO = config_path("paper-v-j3cub.toml")
 DEMO_OUT = Path("out/demo")
@@ -93,7 +92,6 @@ def _print_result(result: Any) -> None:
 def _fly(scenario_path: Path, out: Path, plan_path: Path | None, plan_options: Any, args: Any) -> Any:
     from rendezvous.planner.plan_io import load_plan
     from rendezvous.planner.scenario import load_scenario
-
     from rendezvous.workflows.fly import FlyOptions, fly
 
     scenario = load_scenario(scenario_path)

@@ -95,10 +95,9 @@ def plan_options_from_args(args: argparse.Namespace) -> Any:
 def cmd_assign(args: argparse.Namespace) -> int:
     import time
 
+    from rendezvous.infra.output import write_json
     from rendezvous.planner.assignment import assign
     from rendezvous.planner.scenario import load_scenario
-
-    from rendezvous.infra.output import write_json
     from rendezvous.plots.plan import plot_assignment
     from rendezvous.workflows.plan import assignment_json, assignment_table
 
@@ -117,7 +116,6 @@ def cmd_assign(args: argparse.Namespace) -> int:
 
 def cmd_plan(args: argparse.Namespace) -> int:
     from rendezvous.planner.scenario import load_scenario
-
     from rendezvous.workflows.plan import plan_summary, run_plan, write_plan_outputs
 
     scenario = load_scenario(args.scenario)

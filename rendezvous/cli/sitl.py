@@ -19,9 +19,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from rendezvous.mav.missions.items import AUTOPILOTS
-
 from rendezvous.cli.args import nonnegative, number
+from rendezvous.mav.missions.items import AUTOPILOTS
 
 PORT = number(1024, 65535, what="a UDP port in 1024..65535", integer=True)
 
@@ -60,11 +59,10 @@ def register(sub: Any, bench: Any) -> None:
 def cmd_sitl(args: argparse.Namespace) -> int:
     import time
 
-    from rendezvous.planner.scenario import load_scenario
-    from rendezvous.sim.fleet import Fleet, FleetOptions
-
     from rendezvous.infra.errors import InputError
     from rendezvous.infra.progress import Progress
+    from rendezvous.planner.scenario import load_scenario
+    from rendezvous.sim.fleet import Fleet, FleetOptions
 
     scenario = load_scenario(args.scenario)
     if args.turbulence is not None and args.turbulence > 7:

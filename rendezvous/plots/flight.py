@@ -18,11 +18,11 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
 from rendezvous.planner.plan_io import Plan  # noqa: E402
+from rendezvous.plots.plan import draw_scene, uav_color  # noqa: E402
 from rendezvous.sim.flightlog import FlightLog  # noqa: E402
 from rendezvous.sim.report import pair_distances, positions_at, tracking_errors  # noqa: E402
-
-from rendezvous.plots.plan import draw_scene, uav_color  # noqa: E402
 
 
 def plot_flight_report(plan: Plan, log: FlightLog, report: dict[str, Any], path: str | Path,

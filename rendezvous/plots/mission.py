@@ -13,6 +13,7 @@ from rendezvous.plots.plan import draw_scene, plt, uav_color
 def plot_missions(plan: Any, missions: dict[int, Any], path: str | Path) -> None:
     """`missions`: UAV id -> `rendezvous.mav.missions.build.TimedMission`."""
     from matplotlib.patches import Circle
+
     from rendezvous.mav.missions.fit import hermite, node_velocities
     from rendezvous.mav.missions.schedule import recover_schedule
 

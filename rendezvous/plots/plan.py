@@ -15,6 +15,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Circle  # noqa: E402
+
 from rendezvous.planner.scenario import Scenario  # noqa: E402
 
 if TYPE_CHECKING:

@@ -9,10 +9,10 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-from rendezvous.planner.scenario import Scenario  # noqa: E402
-from rendezvous.sim.flightlog import FlightLog  # noqa: E402
 
+from rendezvous.planner.scenario import Scenario  # noqa: E402
 from rendezvous.plots.plan import draw_scene, uav_color  # noqa: E402
+from rendezvous.sim.flightlog import FlightLog  # noqa: E402
 
 
 def plot_flight(log: FlightLog, scenario: Scenario, path: str | Path, title: str | None = None) -> None:

@@ -8,6 +8,7 @@ import math
 from typing import Any
 
 import numpy as np
+
 from rendezvous.planner.scenario import Scenario, scenario_from_dict
 
 

@@ -20,10 +20,9 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+from rendezvous.infra.output import write_json, write_text_atomic
 from rendezvous.sim.envelope import Cell, Envelope
 from rendezvous.sim.envelope_flight import EnergyRun, TrimPoint
-
-from rendezvous.infra.output import write_json, write_text_atomic
 
 FORMAT = "rendezvous.envelope/1"
 LIMIT_KEYS = ("speed", "flight_path_angle", "accel_min", "accel_max", "energy_rate")

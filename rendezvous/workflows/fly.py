@@ -34,10 +34,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from rendezvous.planner.plan_io import Plan
-from rendezvous.planner.scenario import Scenario
 
 from rendezvous.infra.errors import PlanError
+from rendezvous.planner.plan_io import Plan
+from rendezvous.planner.scenario import Scenario
 
 MISSION_FORMAT = "qgc"  # the exported missions: DIR/missions/uavN.plan
 START_TOLERANCE = {"position": 1.0, "speed": 0.1, "angle": math.radians(0.5)}  # plan vs scenario
@@ -175,7 +175,6 @@ def fly(scenario: Scenario, out: str | Path, plan: Plan | None = None, plan_opti
     # 1. the plan
     if plan is None:
         from rendezvous.planner.hierarchy import PlanOptions
-
         from rendezvous.workflows.plan import plan_summary, run_plan
 
         _say(o, f"planning {scenario.name} ({scenario.n} UAVs)")
@@ -211,12 +210,11 @@ def fly(scenario: Scenario, out: str | Path, plan: Plan | None = None, plan_opti
 
 def _run(scenario: Scenario, plan: Plan, o: FlyOptions, tmp: Path, wall: dict[str, float],
          t_start: float, warnings: list[str]) -> FlyResult:
+    from rendezvous.infra.output import write_json
     from rendezvous.mav.missions.build import MissionOptions, build_missions
     from rendezvous.planner.plan_io import save_plan
-    from rendezvous.sim.report import flight_report, planned_track
-
-    from rendezvous.infra.output import write_json
     from rendezvous.plots.flight import plot_flight_report
+    from rendezvous.sim.report import flight_report, planned_track
     from rendezvous.workflows.export import write_missions
 
     # 2. plan.json and the missions
@@ -261,13 +259,12 @@ def _run(scenario: Scenario, plan: Plan, o: FlyOptions, tmp: Path, wall: dict[st
 
 def _fly_fleet(scenario: Scenario, missions: dict[int, Any], o: FlyOptions, wall: dict[str, float]
                ) -> tuple[Any, list[Any], Any]:
+    from rendezvous.infra.progress import Progress
     from rendezvous.mav.gcs.upload import Missions, UploadJob, upload_all
     from rendezvous.mav.gcs.vehicles import Vehicle
     from rendezvous.mav.links import parse_link
     from rendezvous.sim.fleet import FleetOptions
     from rendezvous.sim.fleetproc import FleetProcess, FleetProcessError
-
-    from rendezvous.infra.progress import Progress
 
     ver = scenario.verify
     tf = scenario.rendezvous_time

@@ -83,9 +83,9 @@ def run_plan(scenario: Any, options: Any, quiet: bool = False) -> Any:
 
 def write_plan_outputs(plan: Any, out: Path) -> None:
     import numpy as np
+
     from rendezvous.planner.fine_check import fine_check
     from rendezvous.planner.plan_io import save_plan
-
     from rendezvous.plots.plan import plot_plan
 
     out.mkdir(parents=True, exist_ok=True)
