@@ -24,7 +24,7 @@ G = 9.80665  # standard gravity, m/s^2
 
 # Tracking margin added to the separation distance when a scenario does not set one: the SITL's
 # measured tracking error on J3Cub plans (11-16 m of separation lost in calm air, see
-# shared/reference/jsbsim-j3cub.md). Scenarios that reproduce the paper set 0 explicitly.
+# docs/j3cub.md). Scenarios that reproduce the paper set 0 explicitly.
 DEFAULT_SEPARATION_MARGIN = 15.0
 # The same for obstacles: UAVs inside the energy limits track the plan within 2-5 m (measured in
 # the SITL); the planner keeps this much clear of every obstacle unless a scenario says otherwise.

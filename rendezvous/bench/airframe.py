@@ -1,4 +1,4 @@
-"""`rendezvous bench airframe`: plans the airframe can fly (issue 8), measured in closed loop.
+"""`rendezvous bench airframe`: plans the airframe can fly, measured in closed loop.
 
 For each J3Cub paper config, and each of "with the energy-rate constraint" (the config as it is)
 and "box bounds only" (the same config without `[limits.energy_rate]`), three flights through the
@@ -81,7 +81,7 @@ def cmd_bench_airframe(args: argparse.Namespace) -> int:
 
 
 def register_bench(bench: Any) -> None:
-    b = bench.add_parser("airframe", help="issue 8: calm, known and unknown wind, with and without "
+    b = bench.add_parser("airframe", help="calm, known and unknown wind, with and without "
                                           "the energy constraint (J3Cub paper configs)")
     b.add_argument("--configs", type=Path, nargs="+", default=None, metavar="SCENARIO.toml")
     b.add_argument("--wind", type=float, nargs=2, default=[0.0, 5.0], metavar=("N", "E"))

@@ -2,7 +2,7 @@
 column formations with N = 1..7), the NLP baseline beside it (CasADi + IPOPT on P5 with the same
 Dubins guess, `--nlp`), and a generated 20-UAV case. Writes a table, JSON and a PNG.
 
-Targets (issue 3): the 7-UAV paper cases under 0.5 s each; at least 50x faster than the NLP
+Targets: the 7-UAV paper cases under 0.5 s each; at least 50x faster than the NLP
 baseline with an objective no worse; 20 UAVs under 10 s. Timings are wall time of the whole
 planner (assignment + SCP + fine-grid check), best of `--repeats`.
 """

@@ -1,4 +1,4 @@
-"""Plans the airframe can fly (issue 8, planner side): the energy-rate constraint holds between
+"""Plans the airframe can fly (planner side): the energy-rate constraint holds between
 the nodes of a delivered plan, a speed table bound is respected, and a plan made in a known wind
 ends in formation, in the zone, when re-integrated in that wind."""
 

@@ -1,5 +1,5 @@
 """`rendezvous envelope`: the J3Cub's limits flown on JSBSim against its measured facts
-(shared/reference/jsbsim-j3cub.md), the TOML snippet loading into a scenario, bad input.
+(docs/j3cub.md), the TOML snippet loading into a scenario, bad input.
 
 Like with like: the reference figures were flown in the SITL, i.e. in the paper configs' local
 frame at h = 500 m over the origin at 488 m, which is 988 m above sea level (the air is ~5 % thinner
