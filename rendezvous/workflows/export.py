@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import sys
 import uuid
 from dataclasses import asdict
 from pathlib import Path
@@ -25,18 +26,30 @@ def load_exportable_plan(path: str | Path, force: bool = False) -> Any:
     return plan
 
 
-def check_exportable(plan: Any, force: bool = False, source: str | Path | None = None) -> None:
-    """Refuse a plan that is not converged (unless `force`) or whose trajectories break the limits."""
-    from rendezvous.planner.plan_io import limit_violations
+def check_exportable(plan: Any, force: bool = False, source: str | Path | None = None) -> list[str]:
+    """Refuse a plan that is not converged or that fails its integrity re-check against its own
+    scenario (`rendezvous.planner.integrity.plan_faults`: dynamics re-integrated, separation,
+    obstacles, zone, formation, bounds, start states): `PlanError` naming the first fault (UAV,
+    time, constraint). With `force` nothing is refused, but every reason is printed on stderr and
+    returned."""
+    from rendezvous.planner.integrity import plan_faults
 
     src = source or "plan"
-    if not plan.converged and not force:
-        raise PlanError(src, "status", f"the plan is not converged (status {plan.status!r}); "
-                                       "use --force to export it anyway")
-    bad = limit_violations(plan)
-    if bad:
-        more = f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""
-        raise PlanError(src, "uavs", f"the trajectory breaks the limits: {bad[0]}{more}")
+    reasons = []
+    if not plan.converged:
+        reasons.append(f"status: the plan is not converged (status {plan.status!r})")
+    faults = plan_faults(plan)
+    if faults:
+        more = f" (and {len(faults) - 1} more)" if len(faults) > 1 else ""
+        what = ("the trajectory breaks the limits" if faults[0].constraint == "bounds" else
+                f"the plan fails its check against its scenario ({faults[0].constraint})")
+        reasons.append(f"uavs: {what}: {faults[0]}{more}")
+    if reasons and not force:
+        key, _, message = reasons[0].partition(": ")
+        raise PlanError(src, key, message + "; use --force to export it anyway")
+    for reason in reasons:
+        print(f"rendezvous: warning: {src}: {reason} (--force: used anyway)", file=sys.stderr)
+    return reasons
 
 
 def export_plan(plan: Any, out_dir: str | Path, fmt: str = "qgc", autopilot: str = "ardupilot", *,

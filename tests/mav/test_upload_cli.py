@@ -130,7 +130,8 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, plan_and_path, run_cli):
     bad = tmp_path / "bad.toml"
     bad.write_text('[[vehicles]]\nuav = 1\nconnection = "udpout:127.0.0.1:14560"\nsystem_id = 1\nsysid = 1\n')
     code, out, err = run_cli("upload", path, "--vehicles", bad, "--force")
-    assert code == 2 and err.count("\n") == 1 and f"{bad}: vehicles[0].sysid: unknown key" in err
+    assert code == 2 and err.count("rendezvous: error") == 1 and "Traceback" not in err
+    assert f"{bad}: vehicles[0].sysid: unknown key" in err
     code, _, err = run_cli("upload", path, "--vehicles", bad)
     assert code == 2 and "not converged" in err and "--force" in err
     few = tmp_path / "few.toml"

@@ -219,7 +219,10 @@ def test_swapped_trajectories_are_caught_by_the_report(flown, tmp_path):
     swap_trajectories(flown["out"] / "plan.json", 2, 4, bad)
     out = tmp_path / "bad"
     code, stdout, stderr = run("fly", V_CONFIG, "--plan", bad, "--out", out, "--quiet")
+    assert code == 2 and "UAV 2" in stderr and "start" in stderr  # refused before anything flies
+    code, stdout, stderr = run("fly", V_CONFIG, "--plan", bad, "--out", out, "--quiet", "--force")
     assert code == 1, stderr
+    assert "warning" in stderr and "UAV 2" in stderr
     report, fig = assert_report_matches_log(out, stdout, code)
     assert not report["pass"]
     failed = set(report["failed"])
