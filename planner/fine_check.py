@@ -6,19 +6,19 @@ nodes (RK4, 0.05 s by default), and measures what matters: how far the integrate
 from the planned nodes, the formation error at the rendezvous time (after the best common
 translation), the separation and obstacle clearance everywhere, the state bounds and the energy-
 rate bounds on the grid. `repair_margins` turns what it finds into extra node clearance for the
-next SCP round, only where it matters.
+next SCP round, only where it matters, and returns the new margins.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 from rendezvous.planner.dynamics import integrate_foh
+from rendezvous.planner.plan_info import FineCheckSummary
 from rendezvous.planner.scenario import G, Scenario
 from rendezvous.planner.separation import required_separation
-from rendezvous.planner.transcription import Transcription
+from rendezvous.planner.transcription import Clearance, Transcription
 
 FINE_DT = 0.05  # s
 # How far a state may overshoot its bound between two nodes that both respect it (a quadratic
@@ -74,15 +74,15 @@ class FineCheck:
             out.append(f"energy rate exceeded by {self.energy_excess:.3g} m/s^2 on the fine grid")
         return out
 
-    def summary(self) -> dict[str, Any]:
-        return {"dt": float(self.t[1] - self.t[0]) if len(self.t) > 1 else 0.0,
-                "node_error_m": self.node_error, "formation_error_m": self.formation_error,
-                "zone_excess_m": self.zone_excess, "min_separation_m": self.min_separation,
-                "separation_at": list(self.separation_at),
-                "separation_shortfall_m": self.separation_short,
-                "min_clearance_m": self.min_clearance,
-                "clearance_at": list(self.clearance_at), "bound_excess": self.bound_excess,
-                "energy_excess": self.energy_excess}
+    def summary(self) -> FineCheckSummary:
+        """What plan.json keeps of the check ("fine_check")."""
+        return FineCheckSummary(
+            dt=float(self.t[1] - self.t[0]) if len(self.t) > 1 else 0.0,
+            node_error_m=self.node_error, formation_error_m=self.formation_error,
+            zone_excess_m=self.zone_excess, min_separation_m=self.min_separation,
+            separation_at=tuple(self.separation_at), separation_shortfall_m=self.separation_short,
+            min_clearance_m=self.min_clearance, clearance_at=tuple(self.clearance_at),
+            bound_excess=self.bound_excess, energy_excess=self.energy_excess)
 
 
 def fine_check(scenario: Scenario, points: tuple[int, ...], states: np.ndarray,
@@ -161,9 +161,10 @@ def _interval_dips(deficit: np.ndarray, k_of: np.ndarray, intervals: int) -> np.
     return out
 
 
-def repair_margins(tr: Transcription, check: FineCheck, extra: float = 0.5, tol: float = 0.05
-                   ) -> bool:
-    """Raise node margins where the fine grid dips below a constraint; True if anything changed.
+def repair_margins(tr: Transcription, check: FineCheck, clearance: Clearance, extra: float = 0.5,
+                   tol: float = 0.05) -> tuple[Clearance, bool]:
+    """Raise node margins where the fine grid dips below a constraint: the new margins, and
+    whether anything changed (`clearance` itself is left as it was).
 
     A dip of depth d inside interval [t_k, t_k+1] raises the clearance asked of nodes k and k+1
     by d + `extra`, so the next SCP round pushes exactly there and nowhere else.
@@ -171,6 +172,9 @@ def repair_margins(tr: Transcription, check: FineCheck, extra: float = 0.5, tol:
     s = tr.scenario
     k_of = np.clip(np.searchsorted(tr.t, check.t, side="right") - 1, 0, tr.K - 1)
     changed = False
+    obstacle = clearance.obstacle_repair.copy()
+    pair = clearance.pair_repair.copy()
+    energy = clearance.energy_repair.copy()
 
     def raise_nodes(margin: np.ndarray, dips: np.ndarray, tol: float = tol, extra: float = extra
                     ) -> bool:
@@ -187,12 +191,11 @@ def repair_margins(tr: Transcription, check: FineCheck, extra: float = 0.5, tol:
         clr = (np.linalg.norm(check.states[:, :, None, :2] - tr.obs_center[None, None], axis=-1)
                - tr.obs_radius)  # (N, M, O), against the radius grown by the margin
         dips = _interval_dips(np.moveaxis(-clr, 1, -1), k_of, tr.K)  # (N, O, K)
-        margin = np.moveaxis(tr.clearance.obstacle_repair, 1, -1)  # view (N, O, K+1)
-        changed |= raise_nodes(margin, dips)
+        changed |= raise_nodes(np.moveaxis(obstacle, 1, -1), dips)  # a view (N, O, K+1)
     if check.pair_min is not None:
         dips = _interval_dips(tr.pair_need[:, None] - check.pair_min, k_of, tr.K)  # (P, K)
-        changed |= raise_nodes(tr.clearance.pair_repair, dips)
+        changed |= raise_nodes(pair, dips)
     if check.energy_over is not None and check.energy_excess > ENERGY_TOLERANCE:
         dips = _interval_dips(check.energy_over, k_of, tr.K)  # (N, K) m/s^2
-        changed |= raise_nodes(tr.clearance.energy_repair, dips, ENERGY_TOLERANCE, 0.01)
-    return changed
+        changed |= raise_nodes(energy, dips, ENERGY_TOLERANCE, 0.01)
+    return clearance.with_repair(obstacle, pair, energy), changed

@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 from rendezvous.planner.assignment import Assignment
+from rendezvous.planner.plan_info import PlanInfo
 from rendezvous.planner.plan_io import Plan, Trajectory
 from rendezvous.planner.scenario import Scenario
+from rendezvous.planner.status import PlanStatus
 
 GUESSES = ("dubins", "straight")
 
@@ -94,5 +96,5 @@ def guess_plan(scenario: Scenario, assignment: Assignment, kind: str = "dubins")
     trajectories = initial_guess(scenario, assignment, kind)
     h = scenario.step
     objective = float(sum(np.linalg.norm(tr.controls, axis=1).sum() * h for tr in trajectories))
-    return Plan(scenario=scenario, status="initial-guess", objective=objective,
-                trajectories=trajectories, extra={"initial_guess": kind})
+    return Plan(scenario=scenario, status=PlanStatus.INITIAL_GUESS, objective=objective,
+                trajectories=trajectories, info=PlanInfo(initial_guess=kind))

@@ -1,8 +1,9 @@
 """The hierarchical planner (the paper's Figure 4): assignment, then the low level; when the low
 level fails for an assignment, the next-best assignments (Murty's k-best) before giving up.
 
-`plan(scenario, options)` returns a `Plan` ready for `plan.json`, with every attempt recorded:
-which assignment, its Dubins total, the low level's status and what was wrong.
+`plan(scenario, options)` returns a `Plan` ready for `plan.json`, with every attempt recorded
+(`PlanInfo.attempts`): which assignment, its Dubins total, the low level's status and what was
+wrong.
 """
 
 from __future__ import annotations
@@ -15,8 +16,10 @@ from typing import Any
 import numpy as np
 from rendezvous.planner.assignment import assign, cost_matrix, k_best
 from rendezvous.planner.lowlevel import LowLevelOptions, LowLevelResult, plan_for_assignment
+from rendezvous.planner.plan_info import Attempt, PlanInfo
 from rendezvous.planner.plan_io import Plan, Trajectory
 from rendezvous.planner.scenario import Scenario
+from rendezvous.planner.status import PlanStatus
 from rendezvous.planner.transcription import ALL_AVOIDANCE
 
 
@@ -36,14 +39,13 @@ def _trajectories(scenario: Scenario, low: LowLevelResult) -> list[Trajectory]:
     return out
 
 
-def _attempt_record(scenario: Scenario, low: LowLevelResult, seconds: float) -> dict[str, Any]:
-    return {"rank": low.assignment.rank,
-            "assignment": low.assignment.pairs(scenario),
-            "dubins_total_m": low.assignment.total_length,
-            "status": low.status, "objective": low.objective,
-            "iterations": len(low.iterations), "repairs": low.repairs,
-            "time_s": seconds, "violations": low.scp.violations,
-            "fine_check": low.check.summary(), "messages": low.messages}
+def _attempt(scenario: Scenario, low: LowLevelResult, seconds: float) -> Attempt:
+    return Attempt(rank=low.assignment.rank, assignment=tuple(low.assignment.pairs(scenario)),
+                   dubins_total_m=low.assignment.total_length, status=low.status,
+                   objective=low.objective, iterations=len(low.iterations), repairs=low.repairs,
+                   time_s=seconds, violations=low.scp.violations, fine_check=low.check.summary(),
+                   messages=tuple(low.messages),
+                   diagnosis=None if low.status is PlanStatus.CONVERGED else tuple(diagnose(low)))
 
 
 def plan(scenario: Scenario, options: PlanOptions | None = None,
@@ -60,7 +62,7 @@ def plan(scenario: Scenario, options: PlanOptions | None = None,
         ranked = [first]
     ranked = [replace(a, rank=rank) for rank, a in enumerate(ranked, start=1)]
     t_assign = time.perf_counter() - t0
-    attempts: list[dict[str, Any]] = []
+    attempts: list[Attempt] = []
     best: LowLevelResult | None = None
     t_scp = 0.0
     for a in ranked:
@@ -72,46 +74,43 @@ def plan(scenario: Scenario, options: PlanOptions | None = None,
         low = plan_for_assignment(scenario, a, o.low, log=log)
         seconds = time.perf_counter() - t1
         t_scp += seconds
-        record = _attempt_record(scenario, low, seconds)
-        if low.status != "converged":
-            record["diagnosis"] = diagnose(low)
+        record = _attempt(scenario, low, seconds)
         attempts.append(record)
         if say:
             say(f"  low level: {low.status} after {len(low.iterations)} iterations "
-                f"({seconds:.2f} s)" + ("" if low.status == "converged"
-                                         else ": " + "; ".join(record["diagnosis"][:3])))
+                f"({seconds:.2f} s)" + ("" if record.diagnosis is None
+                                         else ": " + "; ".join(record.diagnosis[:3])))
         if best is None or _better(low, best):
             best = low
-        if low.status == "converged":
+        if low.status is PlanStatus.CONVERGED:
             break
     assert best is not None
     timing = {"assignment_s": t_assign, "scp_s": t_scp, "solver_s": best.solve_time,
               "total_s": time.perf_counter() - t0}
     tr = best.transcription
-    extra = {
-        "objective_kind": o.low.transcription.objective,
-        "solver": o.low.scp.solver,
-        "discretization": o.low.transcription.discretization,
-        "trust_rule": o.low.scp.trust_rule,
-        "initial_guess": o.low.guess,
-        "formation_reference": best.nominal.formation.tolist(),
-        "course_turns": tr.course_turns.tolist(),
-        "planning_separation_m": scenario.planning_separation,
-        "fine_check": best.check.summary(),
-        "violations": best.scp.violations,
-        "attempts": attempts,
-    }
-    if best.status != "converged":
-        extra["diagnosis"] = diagnose(best)
+    info = PlanInfo(
+        objective_kind=o.low.transcription.objective,
+        solver=o.low.scp.solver,
+        discretization=o.low.transcription.discretization,
+        trust_rule=o.low.scp.trust_rule,
+        initial_guess=o.low.guess,
+        formation_reference=tuple(best.nominal.formation.tolist()),
+        course_turns=tuple(tr.course_turns.tolist()),
+        planning_separation_m=scenario.planning_separation,
+        fine_check=best.check.summary(),
+        violations=best.scp.violations,
+        attempts=tuple(attempts),
+        diagnosis=None if best.status is PlanStatus.CONVERGED else tuple(diagnose(best)),
+    )
     return Plan(scenario=scenario, status=best.status, objective=best.objective,
                 trajectories=_trajectories(scenario, best), iterations=best.iterations,
-                timing=timing, extra=extra, check=best.check)
+                timing=timing, info=info, check=best.check)
 
 
 def _better(a: LowLevelResult, b: LowLevelResult) -> bool:
     """Converged beats not converged; then the smaller total violation; then the objective."""
-    if (a.status == "converged") != (b.status == "converged"):
-        return a.status == "converged"
+    if (a.status is PlanStatus.CONVERGED) != (b.status is PlanStatus.CONVERGED):
+        return a.status is PlanStatus.CONVERGED
     va = sum(a.scp.violations.values())
     vb = sum(b.scp.violations.values())
     if abs(va - vb) > 1e-6:
@@ -122,7 +121,7 @@ def _better(a: LowLevelResult, b: LowLevelResult) -> bool:
 def diagnose(low: LowLevelResult) -> list[str]:
     """What is violated, and by how much, in a plan that did not converge."""
     tr, nom, s = low.transcription, low.nominal, low.transcription.scenario
-    v = tr.violations(nom, ALL_AVOIDANCE)
+    v = tr.violations(nom, ALL_AVOIDANCE, low.clearance)
     out = []
     d = v["defect"]
     if d.size and d.max() > 1e-3:

@@ -4,7 +4,7 @@
 only when the SCP converged and the re-integrated plan holds every constraint between the nodes
 too (the formation within 3 m, separation and obstacles everywhere). When the fine grid finds a
 dip between two nodes, the margins at those nodes are raised and phase 2 continues from the
-current plan with a small trust region.
+current plan with a small trust region; the margins pass from each round to the next explicitly.
 """
 
 from __future__ import annotations
@@ -20,7 +20,8 @@ from rendezvous.planner.guess import initial_guess
 from rendezvous.planner.scenario import Scenario
 from rendezvous.planner.scp import ScpOptions, ScpResult, solve_scp
 from rendezvous.planner.solvers import make_backend
-from rendezvous.planner.transcription import Nominal, Transcription, TranscriptionOptions
+from rendezvous.planner.status import PlanStatus
+from rendezvous.planner.transcription import Clearance, Nominal, Transcription, TranscriptionOptions
 
 FORMATION_TOLERANCE = 3.0  # m, the re-integrated formation error a delivered plan may have
 
@@ -37,7 +38,7 @@ class LowLevelOptions:
 
 @dataclass
 class LowLevelResult:
-    status: str
+    status: PlanStatus
     assignment: Assignment
     nominal: Nominal
     objective: float
@@ -45,6 +46,7 @@ class LowLevelResult:
     check: FineCheck
     scp: ScpResult
     transcription: Transcription
+    clearance: Clearance  # the margins the result was judged against (chord margins and repairs)
     repairs: int = 0
     messages: list[str] = field(default_factory=list)
     solve_time: float = 0.0
@@ -66,7 +68,7 @@ def plan_for_assignment(scenario: Scenario, assignment: Assignment,
     tr = Transcription(scenario, assignment.points, o.transcription, course_turns=turns)
     nominal = Nominal(S, U, np.array(scenario.zone.center, dtype=float))
     backend = make_backend(o.scp.solver)
-    result = solve_scp(tr, nominal, o.scp, backend=backend, log=log)
+    result = solve_scp(tr, nominal, o.scp, backend=backend, log=log, clearance=tr.no_clearance)
     iterations = list(result.iterations)
     solve_time = result.solve_time
     check = fine_check(scenario, assignment.points, result.nominal.states,
@@ -75,13 +77,14 @@ def plan_for_assignment(scenario: Scenario, assignment: Assignment,
     messages: list[str] = []
     while (result.converged and not check.passes(scenario, FORMATION_TOLERANCE)
            and repairs < o.repair_rounds):
-        if not repair_margins(tr, check):
+        margins, changed = repair_margins(tr, check, result.clearance)
+        if not changed:
             break
         repairs += 1
         messages.append(f"repair round {repairs}: " + "; ".join(check.failures(scenario)))
         scp2 = replace(o.scp, two_phase=False, phase2_trust_scale=o.repair_trust_scale,
                        max_iterations=max(10, o.scp.max_iterations // 3))
-        again = solve_scp(tr, result.nominal, scp2, backend=backend, log=log)
+        again = solve_scp(tr, result.nominal, scp2, backend=backend, log=log, clearance=margins)
         for row in again.iterations:
             row = dict(row, iteration=len(iterations) + 1, repair=repairs)
             iterations.append(row)
@@ -89,11 +92,11 @@ def plan_for_assignment(scenario: Scenario, assignment: Assignment,
         result = again
         check = fine_check(scenario, assignment.points, result.nominal.states,
                            result.nominal.controls, o.fine_dt)
-    status = result.status
-    if status == "converged" and not check.passes(scenario, FORMATION_TOLERANCE):
-        status = "fine_check_failed"
+    status = PlanStatus.of(result.status)
+    if status is PlanStatus.CONVERGED and not check.passes(scenario, FORMATION_TOLERANCE):
+        status = PlanStatus.FINE_CHECK_FAILED
         messages += check.failures(scenario)
     return LowLevelResult(status=status, assignment=assignment, nominal=result.nominal,
                           objective=result.objective, iterations=iterations, check=check,
-                          scp=result, transcription=tr, repairs=repairs, messages=messages,
-                          solve_time=solve_time)
+                          scp=result, transcription=tr, clearance=result.clearance,
+                          repairs=repairs, messages=messages, solve_time=solve_time)

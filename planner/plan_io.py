@@ -1,10 +1,11 @@
 """The plan file (`plan.json`, format "rendezvous.plan/1"): the contract between planning and the
 mission, upload and SITL stages.
 
-`Plan` holds the scenario, the status and one `Trajectory` per UAV (one value per node, SI units
-and radians). `plan_to_json`/`save_plan` write it; `load_plan` reads and validates it, naming the
-file and the field on any problem; `limit_violations` lists where a trajectory breaks the
-scenario's limits.
+`Plan` holds the scenario, the status (`PlanStatus`), one `Trajectory` per UAV (one value per
+node, SI units and radians) and the typed plan information (`PlanInfo`: how it was made, the fine
+check's summary, the attempts). `plan_to_json`/`save_plan` write it; `load_plan` reads and
+validates it, naming the file and the field on any problem; `limit_violations` lists where a
+trajectory breaks the scenario's limits.
 """
 
 from __future__ import annotations
@@ -12,13 +13,18 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from rendezvous.planner.plan_info import PlanInfo
 from rendezvous.planner.scenario import Scenario, scenario_from_dict
+from rendezvous.planner.status import PlanStatus
 
 from rendezvous.infra.errors import PlanError, ScenarioError, read_text
 from rendezvous.infra.output import write_json
+
+if TYPE_CHECKING:
+    from rendezvous.planner.fine_check import FineCheck
 
 PLAN_FORMAT = "rendezvous.plan/1"
 STATE_KEYS = ("x", "y", "h", "V", "chi", "gamma")
@@ -51,21 +57,25 @@ class Trajectory:
         return out
 
 
-@dataclass
+@dataclass(frozen=True)
 class Plan:
     scenario: Scenario
-    status: str  # "converged", "max_iterations", "infeasible", ...
+    status: PlanStatus
     objective: float
     trajectories: list[Trajectory]
     iterations: list[dict[str, Any]] = field(default_factory=list)
     timing: dict[str, float] = field(default_factory=dict)
-    extra: dict[str, Any] = field(default_factory=dict)  # objective kind, solver, checks, ...
-    check: Any = None  # the fine-grid check of a plan just made (rendezvous.planner.fine_check.FineCheck);
-    # not written to plan.json, whose "fine_check" holds its summary
+    info: PlanInfo = field(default_factory=PlanInfo)  # objective kind, solver, checks, attempts
+    check: FineCheck | None = None  # the fine-grid check of a plan just made; not written to
+    # plan.json, whose "fine_check" holds its summary (`info.fine_check`)
+
+    def __post_init__(self) -> None:
+        # a status given as its plan.json string becomes the enum (ValueError if unknown)
+        object.__setattr__(self, "status", PlanStatus(self.status))
 
     @property
     def converged(self) -> bool:
-        return self.status == "converged"
+        return self.status is PlanStatus.CONVERGED
 
     @property
     def assignment(self) -> list[dict[str, int]]:
@@ -93,7 +103,7 @@ def plan_to_json(plan: Plan) -> dict[str, Any]:
         "timing": plan.timing,
         "uavs": [tr.to_json() for tr in plan.trajectories],
     }
-    for k, v in plan.extra.items():
+    for k, v in plan.info.to_json().items():
         out.setdefault(k, v)
     return out
 
@@ -129,7 +139,12 @@ def plan_from_json(data: Any, source: str = "<plan>") -> Plan:
         scenario = scenario_from_dict(scen, f"{source} (scenario)")
     except ScenarioError as exc:
         raise PlanError(exc.source, exc.key, exc.message) from None
-    status = _need(data, "status", str, source)
+    raw_status = _need(data, "status", str, source)
+    try:
+        status = PlanStatus(raw_status)
+    except ValueError:
+        raise PlanError(source, "status", f"expected one of {', '.join(v.value for v in PlanStatus)}, "
+                                          f"got {raw_status!r}") from None
     raw_objective = data.get("objective")
     if raw_objective is not None and (not isinstance(raw_objective, (int, float))
                                       or isinstance(raw_objective, bool)):
@@ -162,10 +177,10 @@ def plan_from_json(data: Any, source: str = "<plan>") -> Plan:
         raise PlanError(source, "uavs", f"expected {scenario.n} trajectories, got {len(trajectories)}")
     known = {"format", "scenario", "origin", "rendezvous_time", "intervals", "status", "objective",
              "assignment", "iterations", "timing", "uavs"}
-    extra = {k: v for k, v in data.items() if k not in known}
+    info = PlanInfo.from_json({k: v for k, v in data.items() if k not in known})
     return Plan(scenario=scenario, status=status, objective=objective, trajectories=trajectories,
                 iterations=list(data.get("iterations", [])), timing=dict(data.get("timing", {})),
-                extra=extra)
+                info=info)
 
 
 def load_plan(path: str | Path) -> Plan:

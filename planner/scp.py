@@ -1,21 +1,18 @@
-"""Sequential convex programming (the paper's Algorithm 1) over a `Transcription`.
+"""Sequential convex programming (the paper's Algorithm 1) over a `Transcription`: the loop.
 
 Phase 1 solves the subproblem without the avoidance half-spaces, phase 2 with them (its first
-nominal is phase 1's result, and the trust region restarts, at L0 in the paper). Two trust-region
-rules:
-- "paper" (default): every subproblem solution becomes the nominal, and L shrinks whenever that
-  solution satisfies the linearized constraints (and when a step made the penalized merit worse,
-  so an unsolvable case cannot cycle);
-- "ratio": the ratio of actual to predicted decrease of a penalized merit decides: reject and
-  shrink when the step made things worse, shrink when the model was poor, grow (up to L0) when it
-  was good and the step reached the trust region's edge. It creeps further along the flat valleys
-  of the L2 objective (sometimes a lower objective) at two to three times the iterations.
+nominal is phase 1's result, and the trust region restarts, at L0 in the paper). The trust-region
+rule is a strategy from `rendezvous.planner.kernel.trust` ("paper" by default, or "ratio"; the
+ratio rule creeps further along the flat valleys of the L2 objective, sometimes to a lower
+objective, at two to three times the iterations).
 Convergence is the paper's (34), |s - s_bar| < eps componentwise, together with every constraint
-of the phase satisfied on the nonlinear problem; otherwise the status says why it stopped.
+of the phase satisfied on the nonlinear problem; otherwise the status says why it stopped
+(`rendezvous.planner.status.ScpStatus`).
 Defaults measured on the paper's cases (tests/bench): shrink 0.6 instead of 0.5, phase 1 capped at
 5 iterations, phase 2 restarting at L0 / 4; all six paper and J3Cub cases converge in 18-20
 iterations with objectives within about 1 % of the CasADi/IPOPT baseline or better.
-The iteration state lives in one `ScpState`; every iteration adds a row to the table.
+The iteration state lives in one `ScpState` (the margins included); every iteration adds a row
+to the table. The result carries the margins the loop ended with, for the repair rounds.
 """
 
 from __future__ import annotations
@@ -26,17 +23,24 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from rendezvous.planner.kernel.clearance import Clearance
+from rendezvous.planner.kernel.evaluation import summarize
+from rendezvous.planner.kernel.trust import TRUST_RULES, StepMeasure, make_trust_rule
 from rendezvous.planner.solvers import Backend, make_backend
-from rendezvous.planner.transcription import ALL_AVOIDANCE, STATE_SCALE, Avoid, Nominal, Transcription
+from rendezvous.planner.status import ScpStatus
+from rendezvous.planner.transcription import ALL_AVOIDANCE, Avoid, Nominal, Transcription
 
-TRUST_RULES = ("ratio", "paper")
+__all__ = ["PAPER_TRUST0", "TABLE_HEADER", "TRUST_RULES", "ScpOptions", "ScpResult", "ScpState",
+           "ScpStatus", "format_row", "phase_avoidance", "satisfied", "solve_scp", "summarize",
+           "violation_summary"]
+
 # The paper's initial trust region L0 = (2000 m, 2000 m, 200 m, 20 m/s, 2 pi, pi).
 PAPER_TRUST0 = (2000.0, 2000.0, 200.0, 20.0, 2 * np.pi, np.pi)
 
 
 @dataclass(frozen=True)
 class ScpOptions:
-    trust_rule: str = "paper"
+    trust_rule: str = "paper"  # a name in TRUST_RULES
     trust0: tuple[float, ...] = PAPER_TRUST0
     eps: tuple[float, ...] = (2.0, 2.0, 1.0, 0.2, 5e-3, 5e-3)  # (34), per state component
     phase1_eps_factor: float = 20.0  # phase 1 only shapes the nominal for phase 2
@@ -60,6 +64,7 @@ class ScpState:
     nominal: Nominal
     trust: np.ndarray
     phase: int
+    clearance: Clearance  # the margins the next step is judged against
     iteration: int = 0
     phase_iteration: int = 0
     failures: int = 0
@@ -70,36 +75,24 @@ class ScpState:
 
 @dataclass
 class ScpResult:
-    status: str  # "converged", "max_iterations", "solver_failed"
+    status: ScpStatus
     nominal: Nominal
     objective: float
     iterations: list[dict[str, Any]]
     solve_time: float  # s spent in the convex solver
     total_time: float  # s for the whole SCP
     violations: dict[str, float]  # the largest violation of each kind at the result
+    clearance: Clearance  # the margins at the end (chord margins as last refreshed)
 
     @property
     def converged(self) -> bool:
-        return self.status == "converged"
+        return self.status is ScpStatus.CONVERGED
 
 
-def _max(a: np.ndarray) -> float:
-    return float(np.max(a)) if a.size else 0.0
-
-
-def violation_summary(tr: Transcription, nom: Nominal, avoid: Avoid = ALL_AVOIDANCE
-                      ) -> dict[str, float]:
-    return summarize(tr.violations(nom, avoid))
-
-
-def summarize(v: dict[str, np.ndarray]) -> dict[str, float]:
-    """The largest violation of each kind (defects also scaled, and in metres of position)."""
-    out = {"defect": _max(v["defect"] / STATE_SCALE), "defect_position_m":
-           _max(v["defect"][..., :3]), "state": _max(v["state"]), "control": _max(v["control"])}
-    for key in ("obstacle", "separation", "energy"):
-        if key in v:
-            out[key] = _max(v[key])
-    return out
+def violation_summary(tr: Transcription, nom: Nominal, avoid: Avoid = ALL_AVOIDANCE,
+                      clearance: Clearance | None = None) -> dict[str, float]:
+    """The largest violation of each kind at `nom` against the margins `clearance`."""
+    return summarize(tr.violations(nom, avoid, clearance))
 
 
 def satisfied(summary: dict[str, float], options: ScpOptions, defect_tol: float | None = None
@@ -122,22 +115,23 @@ def phase_avoidance(phase: int, options: ScpOptions) -> Avoid:
 
 
 def solve_scp(tr: Transcription, initial: Nominal, options: ScpOptions | None = None,
-              backend: Backend | None = None, log: Callable[[dict[str, Any]], None] | None = None
-              ) -> ScpResult:
-    """Run Algorithm 1 from `initial` and return the last accepted trajectory with a status."""
+              backend: Backend | None = None, log: Callable[[dict[str, Any]], None] | None = None,
+              clearance: Clearance | None = None) -> ScpResult:
+    """Run Algorithm 1 from `initial` with the margins `clearance` (none by default) and return
+    the last accepted trajectory with a status and the margins it ended with."""
     o = options or ScpOptions()
-    if o.trust_rule not in TRUST_RULES:
-        raise ValueError(f"trust_rule must be one of {TRUST_RULES}")
+    rule = make_trust_rule(o.trust_rule, o.shrink)
     backend = backend or make_backend(o.solver)
     soft_tr: Transcription | None = None
     soft_backend: Backend | None = None
     t_start = time.perf_counter()
     trust0 = np.array(o.trust0, dtype=float)
     eps = np.array(o.eps, dtype=float)
-    st = ScpState(nominal=initial.copy(), trust=trust0.copy(), phase=1 if o.two_phase else 2)
+    st = ScpState(nominal=initial.copy(), trust=trust0.copy(), phase=1 if o.two_phase else 2,
+                  clearance=tr.no_clearance if clearance is None else clearance)
     if not o.two_phase:
         st.trust = trust0 * o.phase2_trust_scale
-    status = "max_iterations"
+    status = ScpStatus.MAX_ITERATIONS
 
     def next_phase() -> None:
         st.phase, st.phase_iteration = 2, 0
@@ -149,9 +143,9 @@ def solve_scp(tr: Transcription, initial: Nominal, options: ScpOptions | None = 
         phase = st.phase
         avoid = phase_avoidance(phase, o)
         form = tr
-        tr.refresh_margins(st.nominal, st.trust)
-        v_nom = tr.violations(st.nominal, avoid)
-        j_old = tr.merit(st.nominal, avoid, v_nom)
+        st.clearance = clr = tr.refresh_margins(st.clearance, st.nominal, st.trust)
+        v_nom = tr.violations(st.nominal, avoid, clr)
+        j_old = tr.merit(st.nominal, avoid, clr, v_nom)
         # the hard form first, unless the nominal breaks an avoidance constraint by more than
         # the trust region can mend (then the hard subproblem would be infeasible)
         s_nom = summarize(v_nom)
@@ -159,28 +153,31 @@ def solve_scp(tr: Transcription, initial: Nominal, options: ScpOptions | None = 
         if not tr.options.soft and worst > 0.5 * float(np.hypot(st.trust[0], st.trust[1])):
             soft_tr = soft_tr or tr.soft_twin()
             form = soft_tr
-        res = None
+        res = prog = None
         if form is tr:
-            res = backend.solve(tr.program(st.nominal, st.trust, avoid))
+            prog = tr.program(st.nominal, st.trust, avoid, clr)
+            res = backend.solve(prog)
             st.solve_time += res.solve_time
         if res is None or (not res.ok and not tr.options.soft):
             soft_tr = soft_tr or tr.soft_twin()
             soft_backend = soft_backend or make_backend(o.solver)
             form = soft_tr
-            res = soft_backend.solve(soft_tr.program(st.nominal, st.trust, avoid))
+            prog = soft_tr.program(st.nominal, st.trust, avoid, clr)
+            res = soft_backend.solve(prog)
             st.solve_time += res.solve_time
+        assert prog is not None
         row: dict[str, Any] = {"phase": phase, "iteration": st.iteration,
                                "trust": float(st.trust[0]), "solve_time": res.solve_time,
                                "solver_status": res.status + (" (soft)" if form is not tr else ""),
                                "solver_iterations": res.iterations,
-                               "active_rows": list(form.last_active)}
+                               "active_rows": list(prog.active_rows)}
         if not res.ok:
             st.failures += 1
             st.trust = st.trust * 0.5
             row.update(cost=tr.control_cost(st.nominal.controls), accepted=False)
             _record(st, row, log)
             if st.failures >= 4:
-                status = "solver_failed"
+                status = ScpStatus.SOLVER_FAILED
                 break
             continue
         st.failures = 0
@@ -188,34 +185,18 @@ def solve_scp(tr: Transcription, initial: Nominal, options: ScpOptions | None = 
         assert res.z is not None
         cand = form.unpack(res.z)
         step = np.max(np.abs(cand.states - st.nominal.states).reshape(-1, 6), axis=0)
-        v_cand = tr.violations(cand, avoid)
-        j_new = tr.merit(cand, avoid, v_cand)
+        v_cand = tr.violations(cand, avoid, clr)
+        j_new = tr.merit(cand, avoid, clr, v_cand)
         j_lin = form.linear_merit(res.z)
         predicted = j_old - j_lin
         rho = (j_old - j_new) / predicted if abs(predicted) > 1e-12 else 1.0
         summary = summarize(v_cand)
-        accept = True
         reach = float(np.max(step / st.trust))  # 1.0: the step reached the trust region's edge
-        if o.trust_rule == "paper":
-            # every solution becomes the nominal; L shrinks when it meets the linearized
-            # constraints (always, in the hard form), and also when the step made the penalized
-            # merit worse, so that an unsolvable case cannot cycle at one trust region
-            if form.slack_penalty(res.z) < 1e-6 * max(1.0, abs(j_lin)) or rho < 0.0:
-                st.trust = st.trust * o.shrink
-            elif st.soft_streak >= 3:
-                # the linearized constraints keep needing slack: the case may be infeasible;
-                # shrink fast so that the loop ends and the next assignment can be tried
-                st.trust = st.trust * 0.3
-        else:
-            # shrink relative to the step actually taken, so that a trust region much larger
-            # than the steps does not cost one rejected iteration per halving
-            if predicted > 1e-9 * max(1.0, abs(j_old)) and rho < 1e-4:
-                accept = False
-                st.trust = st.trust * 0.5 * max(reach, 1e-3)
-            elif rho < 0.25:
-                st.trust = st.trust * 0.5 * max(reach, 1e-3)
-            elif rho > 0.75 and reach > 0.99:
-                st.trust = np.minimum(st.trust * 2.0, trust0)
+        decision = rule.update(StepMeasure(trust=st.trust, trust0=trust0, merit_old=j_old,
+                                           merit_model=j_lin, rho=rho,
+                                           slack=form.slack_penalty(res.z), reach=reach,
+                                           soft_streak=st.soft_streak))
+        st.trust, accept = decision.trust, decision.accept
         if phase == 1:
             small_step = bool(np.all(step < eps * o.phase1_eps_factor))
             done = accept and small_step and satisfied(summary, o, o.phase1_defect_tol)
@@ -235,19 +216,20 @@ def solve_scp(tr: Transcription, initial: Nominal, options: ScpOptions | None = 
             if phase == 1:
                 next_phase()
                 continue
-            status = "converged"
+            status = ScpStatus.CONVERGED
             break
         if phase == 1 and st.phase_iteration >= o.phase1_max_iterations:
             next_phase()
         elif float(np.max(st.trust / trust0)) < 1e-6:
-            status = "trust_region_collapsed"
+            status = ScpStatus.TRUST_REGION_COLLAPSED
             break
-    final = violation_summary(tr, st.nominal, ALL_AVOIDANCE)
-    if status == "converged" and not satisfied(final, o):
-        status = "max_iterations"
+    final = violation_summary(tr, st.nominal, ALL_AVOIDANCE, st.clearance)
+    if status is ScpStatus.CONVERGED and not satisfied(final, o):
+        status = ScpStatus.MAX_ITERATIONS
     return ScpResult(status=status, nominal=st.nominal, objective=tr.control_cost(st.nominal.controls),
                      iterations=st.history, solve_time=st.solve_time,
-                     total_time=time.perf_counter() - t_start, violations=final)
+                     total_time=time.perf_counter() - t_start, violations=final,
+                     clearance=st.clearance)
 
 
 def _record(st: ScpState, row: dict[str, Any], log: Callable[[dict[str, Any]], None] | None) -> None:

@@ -1,7 +1,7 @@
 """Convex solver backends for the SCP subproblems: one small class per solver behind a registry.
 
-Every backend takes a `rendezvous.planner.transcription.ConicProgram` (Clarabel's conic form) and returns
-a `SolveResult`. Backends keep their workspace between iterations and only update numbers when
+Every backend takes a `rendezvous.planner.kernel.conic.ConicProgram` (Clarabel's conic form) and
+returns a `SolveResult`. Backends keep their workspace between iterations and only update numbers when
 the sparsity pattern is unchanged (Clarabel's and OSQP's `update`).
 - "clarabel": interior point, handles both objectives (SOCP and QP); the default.
 - "osqp": ADMM, for the quadratic "energy" objective only (no cones: the zone as a polygon).
@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from rendezvous.planner.transcription import ConicProgram
+from rendezvous.planner.kernel.conic import ConicProgram
 
 
 @dataclass

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rendezvous.planner.plan_info import PlanInfo
 from rendezvous.planner.plan_io import Plan, Trajectory
 from rendezvous.planner.scenario import Scenario
 
@@ -105,4 +106,4 @@ def synthetic_plan(scenario: Scenario, seed: int = 0, limits: FlyableLimits | No
         trajectories.append(Trajectory(id=u.id, point=i + 1, t=tr.t, states=tr.states,
                                        controls=tr.controls))
     return Plan(scenario=scenario, status="synthetic", objective=0.0, trajectories=trajectories,
-                extra={"synthetic_seed": seed})
+                info=PlanInfo(other={"synthetic_seed": seed}))

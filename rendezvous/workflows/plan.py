@@ -38,21 +38,21 @@ def assignment_json(scenario: Any, assignment: Any, seconds: float) -> dict[str,
 
 def plan_summary(plan: Any) -> str:
     s = plan.scenario
-    fc = plan.extra.get("fine_check", {})
+    fc = plan.info.fine_check
     lines = [f"{s.name}: {plan.status}",
              "assignment: " + ", ".join(f"UAV {a['uav']} -> P{a['point']}" for a in plan.assignment),
-             f"objective ({plan.extra.get('objective_kind', 'l2')}): {plan.objective:.3f}",
+             f"objective ({plan.info.objective_kind or 'l2'}): {plan.objective:.3f}",
              f"iterations: {len(plan.iterations)}  time: {plan.timing.get('total_s', 0.0):.3f} s "
              f"(assignment {plan.timing.get('assignment_s', 0.0) * 1e3:.1f} ms, "
              f"convex solver {plan.timing.get('solver_s', 0.0):.3f} s)"]
-    if fc:
-        clr = fc.get("min_clearance_m")
+    if fc is not None:
+        clr = fc.min_clearance_m
         clr_txt = "no obstacles" if clr is None else f"{clr:.2f} m"
-        lines.append(f"on the fine grid ({fc.get('dt', 0):g} s): min separation "
-                     f"{fc['min_separation_m']:.2f} m (R = {s.separation:g} m, planned with "
+        lines.append(f"on the fine grid ({fc.dt:g} s): min separation "
+                     f"{fc.min_separation_m:.2f} m (R = {s.separation:g} m, planned with "
                      f"{s.planning_separation:g} m), min obstacle clearance {clr_txt}, formation "
-                     f"error {fc['formation_error_m']:.3f} m")
-    for d in plan.extra.get("diagnosis", []):
+                     f"error {fc.formation_error_m:.3f} m")
+    for d in plan.info.diagnosis or ():
         lines.append(f"  {d}")
     return "\n".join(lines)
 

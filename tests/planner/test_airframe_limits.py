@@ -27,7 +27,7 @@ def energy_on_grid(s, tr, dt=0.02):  # noqa: ANN001
 def test_energy_rate_holds_on_the_fine_grid_of_a_delivered_plan(configs):
     s = scenario_from_dict(j3cub(configs, energy_rate=[-0.55, 0.75]))
     p = plan(s)
-    assert p.status == "converged", p.extra.get("diagnosis")
+    assert p.status == "converged", p.info.diagnosis
     worst = []
     for tr in p.trajectories:
         _, e, _ = energy_on_grid(s, tr)
@@ -43,7 +43,7 @@ def test_energy_rate_table_depends_on_speed_and_turn_rate(configs):
              "max": [[0.8, 0.9, 0.6], [0.4, 0.6, 0.3]]}
     s = scenario_from_dict(j3cub(configs, energy_rate=table))
     p = plan(s)
-    assert p.status == "converged", p.extra.get("diagnosis")
+    assert p.status == "converged", p.info.diagnosis
     for tr in p.trajectories:
         x, e, u2 = energy_on_grid(s, tr)
         lo, hi = s.limits.energy_rate.bounds(x[:, 3], np.abs(u2))
@@ -55,7 +55,7 @@ def test_a_plan_in_a_known_wind_ends_in_formation_when_flown_in_that_wind(config
     data["wind"] = {"velocity": [0.0, 5.0]}  # 5 m/s from the west
     s = scenario_from_dict(data)
     p = plan(s)
-    assert p.status == "converged", p.extra.get("diagnosis")
+    assert p.status == "converged", p.info.diagnosis
     offs = s.formation.offsets[[tr.point - 1 for tr in p.trajectories]]
 
     def flown(wind):  # noqa: ANN001

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from rendezvous.planner import dynamics
-from rendezvous.planner.transcription import _CONTROL_MASK, _STATE_MASK
+from rendezvous.planner.kernel.assembly import CONTROL_MASK, STATE_MASK
 from scipy.integrate import solve_ivp
 
 
@@ -84,8 +84,8 @@ def test_foh_sensitivities_match_finite_differences_and_the_sparsity_pattern():
                - dynamics.foh_flow(s, u0, u1 - e, 2.0, 4, sensitivities=False)[0]) / (2 * eps)
         np.testing.assert_allclose(Qm[..., j], fdm, rtol=1e-5, atol=1e-6)
         np.testing.assert_allclose(Qp[..., j], fdp, rtol=1e-5, atol=1e-6)
-    assert np.all(P[:, ~_STATE_MASK] == 0.0)
-    assert np.all(Qm[:, ~_CONTROL_MASK] == 0.0) and np.all(Qp[:, ~_CONTROL_MASK] == 0.0)
+    assert np.all(P[:, ~STATE_MASK] == 0.0)
+    assert np.all(Qm[:, ~CONTROL_MASK] == 0.0) and np.all(Qp[:, ~CONTROL_MASK] == 0.0)
 
 
 def test_trapezoid_linearization_matches_finite_differences():
@@ -105,7 +105,7 @@ def test_trapezoid_linearization_matches_finite_differences():
         np.testing.assert_allclose(M1[..., j], (defect(s0, s1 + e, u0, u1) - defect(s0, s1 - e, u0, u1))
                                    / (2 * eps), rtol=1e-6, atol=1e-7)
     np.testing.assert_allclose(d, defect(s0, s1, u0, u1))
-    assert np.all(M0[:, ~_STATE_MASK] == 0.0) and np.all(N1[:, ~_CONTROL_MASK] == 0.0)
+    assert np.all(M0[:, ~STATE_MASK] == 0.0) and np.all(N1[:, ~CONTROL_MASK] == 0.0)
 
 
 def test_integrate_foh_lands_on_the_foh_flow_nodes():

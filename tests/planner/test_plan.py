@@ -79,10 +79,10 @@ def _reintegrate(s, tr):  # noqa: ANN001
 def test_paper_and_j3cub_cases_converge_and_hold_between_the_nodes(configs, name):
     s = load_scenario(configs / f"{name}.toml")
     p = plan(s)
-    assert p.status == "converged", p.extra.get("diagnosis")
-    fc = p.extra["fine_check"]
-    assert fc["formation_error_m"] < 3.0 and fc["separation_shortfall_m"] <= 0.05
-    assert fc["min_clearance_m"] >= -0.05
+    assert p.status == "converged", p.info.diagnosis
+    fc = p.info.fine_check
+    assert fc.formation_error_m < 3.0 and fc.separation_shortfall_m <= 0.05
+    assert fc.min_clearance_m >= -0.05
     # rebuild by an independent path and check every constraint on its own fine grid
     flown = [_reintegrate(s, tr) for tr in p.trajectories]
     pos = np.array([f.y[:3].T for f in flown])  # (N, M, 3)
@@ -120,12 +120,12 @@ def test_hierarchy_tries_the_next_assignments_and_says_what_failed(configs):
     opts = PlanOptions(low=LowLevelOptions(scp=ScpOptions(max_iterations=3)), max_assignments=3)
     p = plan(s, opts)
     assert p.status != "converged"
-    attempts = p.extra["attempts"]
-    assert [a["rank"] for a in attempts] == [1, 2, 3]
-    assert len({tuple(d["point"] for d in a["assignment"]) for a in attempts}) == 3
-    totals = [a["dubins_total_m"] for a in attempts]
+    attempts = p.info.attempts
+    assert [a.rank for a in attempts] == [1, 2, 3]
+    assert len({tuple(d["point"] for d in a.assignment) for a in attempts}) == 3
+    totals = [a.dubins_total_m for a in attempts]
     assert totals == sorted(totals)
-    assert p.extra["diagnosis"] and all(isinstance(d, str) for d in p.extra["diagnosis"])
+    assert p.info.diagnosis and all(isinstance(d, str) for d in p.info.diagnosis)
 
 
 def test_plan_verb_writes_plan_json_and_png(configs, tmp_path, run_cli):

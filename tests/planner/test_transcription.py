@@ -33,7 +33,7 @@ def setup(configs, name="paper-v", n=None, **options):  # noqa: ANN001
 
 def avoidance_rows(tr, prog):  # noqa: ANN001
     """(A, b) of the obstacle rows and of the separation rows appended after the static rows."""
-    n_obs, n_pair = tr.last_active
+    n_obs, n_pair = prog.active_rows
     A = prog.A.tocsr()
     lo = tr.static_rows
     return (A[lo:lo + n_obs], prog.b[lo:lo + n_obs], A[lo + n_obs:lo + n_obs + n_pair],
@@ -51,11 +51,11 @@ def test_half_spaces_are_tangent_at_the_nominal_and_inside_the_exact_safe_set(co
     # at the nominal the linearized rows equal the exact constraints (obstacles: |d| - r - m)
     lhs = Ao @ z0 - bo  # <= 0 when satisfied
     dist = np.linalg.norm(nom.states[:, 1:, None, :2] - tr.obs_center, axis=-1)
-    np.testing.assert_allclose(-lhs, (dist - tr.obs_radius - tr.clearance.obstacle[:, 1:]).ravel(),
+    np.testing.assert_allclose(-lhs, (dist - tr.obs_radius - tr.no_clearance.obstacle[:, 1:]).ravel(),
                                atol=1e-9)
     i, j = tr.pairs[:, 0], tr.pairs[:, 1]
     pd = np.linalg.norm(nom.states[i, 1:, :3] - nom.states[j, 1:, :3], axis=-1)
-    need = tr.pair_need[:, None] + tr.clearance.pair[:, 1:]
+    need = tr.pair_need[:, None] + tr.no_clearance.pair[:, 1:]
     np.testing.assert_allclose(-(Ap @ z0 - bp), (pd - need).ravel(), atol=1e-9)
     # any point that satisfies a half-space satisfies the exact (non-convex) constraint
     rng = np.random.default_rng(0)
@@ -65,10 +65,10 @@ def test_half_spaces_are_tangent_at_the_nominal_and_inside_the_exact_safe_set(co
         S = z[tr.iS] * tr.ds
         ok_o = (Ao @ z - bo) <= 1e-9
         d = np.linalg.norm(S[:, 1:, None, :2] - tr.obs_center, axis=-1) - tr.obs_radius
-        assert np.all(d.ravel()[ok_o] >= tr.clearance.obstacle[:, 1:].ravel()[ok_o] - 1e-6)
+        assert np.all(d.ravel()[ok_o] >= tr.no_clearance.obstacle[:, 1:].ravel()[ok_o] - 1e-6)
         ok_p = (Ap @ z - bp) <= 1e-9
         d = np.linalg.norm(S[i, 1:, :3] - S[j, 1:, :3], axis=-1)
-        need = (tr.pair_need[:, None] + tr.clearance.pair[:, 1:]).ravel()
+        need = (tr.pair_need[:, None] + tr.no_clearance.pair[:, 1:]).ravel()
         assert np.all(d.ravel()[ok_p] >= need[ok_p] - 1e-6)
 
 

@@ -1,0 +1,34 @@
+"""How a subproblem is formed: `TranscriptionOptions`, and which avoidance constraints it has."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+OBJECTIVES = ("l2", "energy")
+
+
+@dataclass(frozen=True)
+class TranscriptionOptions:
+    objective: str = "l2"  # "l2": sum ||u|| h (SOCP), "energy": sum ||u||^2 h (QP)
+    discretization: str = "foh"  # "foh" (exact, first-order hold) or "trapezoid" (the paper's)
+    substeps: int = 4  # RK4 steps per interval for "foh"
+    soft: bool = False  # the penalized form with slacks (never infeasible)
+    defect_weight: float = 1e4  # penalty per scaled unit of virtual control
+    avoid_weight: float = 1e3  # penalty per unit of avoidance slack (AVOID_SLACK_SCALE metres)
+    energy_weight: float = 1e3  # penalty per unit of energy slack
+    active_set: bool = True  # avoidance rows only where the trust region can make them active
+    active_reach_cap: float = 300.0  # m: rows farther than this from binding wait for the next step
+    margin_freeze_trust: float = 25.0  # m: below this position trust the chord margins stay fixed
+    zone_polygon: int = 0  # 0: the zone as second-order cones; M > 2: an inscribed M-gon (for QPs)
+
+
+@dataclass(frozen=True)
+class Avoid:
+    """Which avoidance constraints a subproblem includes."""
+
+    obstacles: bool = True
+    separation: bool = True
+
+
+ALL_AVOIDANCE = Avoid(True, True)
+NO_AVOIDANCE = Avoid(False, False)
