@@ -1,0 +1,54 @@
+"""The active set: every row without it, rows by kind, and margins that bring rows in."""
+
+from __future__ import annotations
+
+import numpy as np
+from rendezvous.planner.kernel.active_set import active_avoidance
+from rendezvous.planner.kernel.options import ALL_AVOIDANCE, Avoid, TranscriptionOptions
+
+TRUST = np.array([50.0, 50.0, 5.0, 1.0, 0.1, 0.05])
+
+
+def test_without_the_active_set_every_row_is_kept(case):
+    s, tr, nom = case(n=4, active_set=False)
+    act = tr.active_avoidance(nom, TRUST)
+    assert act.counts == (tr.N * tr.K * tr.n_obs, len(tr.pairs) * tr.K)
+    assert set(act.obstacles[:, 1]) == set(range(1, tr.K1))  # node 0 is fixed: never a row
+
+
+def test_a_small_trust_region_keeps_only_reachable_rows(case):
+    s, tr, nom = case(n=4)
+    act = tr.active_avoidance(nom, TRUST)
+    reach = float(np.hypot(TRUST[0], TRUST[1]))
+    i, k, o = act.obstacles.T
+    dist = np.linalg.norm(nom.states[i, k, :2] - tr.obs_center[o], axis=-1) - tr.obs_radius[o]
+    assert np.all(dist < reach + 10.0)
+    pi, k = act.pairs.T
+    a, b = tr.pairs[pi, 0], tr.pairs[pi, 1]
+    d = np.linalg.norm(nom.states[a, k, :3] - nom.states[b, k, :3], axis=-1) - tr.pair_need[pi]
+    assert np.all(d < 2 * reach + 10.0)
+    full = case(n=4, active_set=False)[1].active_avoidance(nom, TRUST)
+    assert act.counts[0] < full.counts[0] and act.counts[1] <= full.counts[1]
+
+
+def test_larger_margins_bring_more_rows_in(case):
+    s, tr, nom = case(n=4)
+    none = tr.no_clearance
+    wider = none.with_repair(none.obstacle_repair + 200.0, none.pair_repair + 200.0,
+                             none.energy_repair)
+    a = active_avoidance(tr.problem, TranscriptionOptions(), nom, TRUST, none)
+    b = active_avoidance(tr.problem, TranscriptionOptions(), nom, TRUST, wider)
+    assert {tuple(r) for r in a.obstacles} < {tuple(r) for r in b.obstacles}
+    assert {tuple(r) for r in a.pairs} <= {tuple(r) for r in b.pairs}
+    assert a.counts[1] < b.counts[1]
+
+
+def test_restricted_keeps_the_kinds_a_phase_asks_for(case):
+    s, tr, nom = case(n=4, active_set=False)
+    act = tr.active_avoidance(nom, TRUST)
+    obstacles_only = act.restricted(Avoid(obstacles=True, separation=False))
+    assert obstacles_only.counts == (act.counts[0], 0)
+    assert act.restricted(Avoid(obstacles=False, separation=True)).counts == (0, act.counts[1])
+    assert act.restricted(ALL_AVOIDANCE).key() == act.key()
+    obs, pairs = act  # unpacks as (obstacle entries, pair entries)
+    assert obs is act.obstacles and pairs is act.pairs

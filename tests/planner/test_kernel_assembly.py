@@ -1,0 +1,74 @@
+"""The assembly: static rows built once and never changed by an iteration, programs that depend
+only on their arguments, the sparsity pattern following the active set."""
+
+from __future__ import annotations
+
+import numpy as np
+from rendezvous.planner.kernel.assembly import assemble
+from rendezvous.planner.kernel.options import ALL_AVOIDANCE, NO_AVOIDANCE
+
+TRUST = np.array([300.0, 300.0, 50.0, 5.0, 0.5, 0.2])
+
+
+def same(a, b) -> bool:  # noqa: ANN001
+    return (a.A.shape == b.A.shape and (a.A != b.A).nnz == 0 and np.array_equal(a.b, b.b)
+            and np.array_equal(a.q, b.q) and a.zero == b.zero and a.nonneg == b.nonneg
+            and a.soc == b.soc)
+
+
+def test_an_iteration_leaves_the_static_program_as_it_was(case):
+    s, tr, nom = case("paper-v-j3cub", n=3)
+    values, b = tr.static.values.copy(), tr.static.b.copy()
+    first = tr.program(nom, TRUST, ALL_AVOIDANCE)
+    other = nom.copy()
+    other.states[:, 1:, 0] += 40.0
+    other.controls[..., 1] += 0.3
+    second = tr.program(other, TRUST * 0.5, ALL_AVOIDANCE)
+    np.testing.assert_array_equal(tr.static.values, values)
+    np.testing.assert_array_equal(tr.static.b, b)
+    assert not same(first, second)
+    assert same(first, tr.program(nom, TRUST, ALL_AVOIDANCE))  # no state between the calls
+
+
+def test_rows_in_each_cone_and_the_constant_right_hand_sides(case):
+    s, tr, nom = case("paper-v-j3cub", n=3)
+    prog = tr.program(nom, TRUST, ALL_AVOIDANCE)
+    n_obs, n_pair = prog.active_rows
+    st = tr.static
+    assert prog.zero == st.n_zero == tr.N * 6 * (tr.K + 2)  # initial, dynamics, terminal
+    assert prog.nonneg == st.n_static_nonneg + n_obs + n_pair
+    assert prog.A.shape == (st.static_rows + n_obs + n_pair + len(st.soc_b), tr.nz)
+    assert sum(prog.soc) == len(st.soc_b)
+    np.testing.assert_allclose(prog.b[tr.b_slices["init"]], (tr.problem.s0 / tr.ds).ravel())
+    lim = s.limits
+    np.testing.assert_allclose(prog.b[tr.b_slices["u_hi"]].reshape(tr.N, tr.K1, 3) * tr.du,
+                               np.broadcast_to(lim.u_max, (tr.N, tr.K1, 3)))
+    # the trust region's rows bound each state to nominal +- trust within the state bounds
+    hi = prog.b[tr.b_slices["s_hi"]].reshape(tr.N, tr.K, 6) * tr.ds
+    np.testing.assert_allclose(hi, np.minimum(tr.state_hi, nom.states[:, 1:] + TRUST))
+
+
+def test_the_pattern_follows_the_active_set_and_the_owner(case):
+    s, tr, nom = case(n=3)
+    act = tr.active_avoidance(nom, TRUST)
+    a = tr.program(nom, TRUST, ALL_AVOIDANCE, active=act)
+    moved = nom.copy()
+    moved.states[:, 1:, 1] += 1.0  # a metre: the same rows, other numbers
+    b = tr.program(moved, TRUST, ALL_AVOIDANCE, active=act)
+    assert a.pattern == b.pattern and not same(a, b)
+    assert a.active_rows == act.counts
+    c = tr.program(nom, TRUST, NO_AVOIDANCE)
+    assert c.active_rows == (0, 0) and c.pattern != a.pattern
+    direct = assemble(tr.static, tr.problem, tr.layout, tr.options, nom, TRUST, act,
+                      tr.no_clearance, owner=id(tr))
+    assert same(direct, a) and direct.pattern == a.pattern
+
+
+def test_the_soft_form_adds_slack_columns_to_the_same_rows(case):
+    s, tr, nom = case(n=3)
+    soft = tr.soft_twin()
+    assert soft.options.soft and soft.soft_twin() is soft and not tr.options.soft
+    h = tr.program(nom, TRUST, ALL_AVOIDANCE)
+    p = soft.program(nom, TRUST, ALL_AVOIDANCE)
+    assert p.zero == h.zero and p.active_rows == h.active_rows
+    assert p.A.shape[1] > h.A.shape[1] and p.nonneg > h.nonneg  # slack columns, slacks >= 0
