@@ -1,0 +1,43 @@
+"""The fine check between the nodes and its repair: margins raised where the grid dips, returned
+as new margins, the ones passed left as they were."""
+
+from __future__ import annotations
+
+import numpy as np
+from rendezvous.planner.fine_check import fine_check, repair_margins
+from rendezvous.planner.plan_info import FineCheckSummary
+from rendezvous.planner.scp import ScpOptions, solve_scp
+
+
+def test_the_guess_dips_into_obstacles_and_the_repair_raises_only_those_nodes(case):
+    s, tr, nom = case()
+    check = fine_check(s, tr.points, nom.states, nom.controls)
+    assert check.min_clearance < 0  # the Dubins guess of paper-v flies through obstacles
+    start = tr.no_clearance
+    raised, changed = repair_margins(tr, check, start)
+    assert changed and raised is not start
+    assert np.all(start.obstacle_repair == 0.0) and np.all(start.pair_repair == 0.0)
+    assert np.all(raised.obstacle_repair[:, 0] == 0.0)  # the initial state is fixed
+    clr = (np.linalg.norm(check.states[:, :, None, :2] - tr.obs_center, axis=-1) - tr.obs_radius)
+    worst = clr.min(axis=1)  # (N, O): the deepest dip of UAV i into obstacle o
+    bumped = raised.obstacle_repair.max(axis=1) > 0.0
+    assert np.all(bumped[worst < -0.05]) and np.all(worst[bumped] < -0.05)  # there, and only there
+    assert np.all(raised.obstacle_repair.max(axis=1)[bumped] >= -worst[bumped])  # by the dip
+    assert raised.obstacle_chord is start.obstacle_chord  # chords are not the repair's
+
+
+def test_a_plan_that_holds_between_the_nodes_needs_no_repair(case):
+    s, tr, nom = case(n=2)
+    res = solve_scp(tr, nom, ScpOptions())
+    check = fine_check(s, tr.points, res.nominal.states, res.nominal.controls)
+    assert check.passes(s)
+    same, changed = repair_margins(tr, check, res.clearance)
+    assert not changed
+    np.testing.assert_array_equal(same.obstacle, res.clearance.obstacle)
+    summary = check.summary()
+    assert isinstance(summary, FineCheckSummary)
+    assert summary.formation_error_m == check.formation_error and summary.dt == 0.05
+    assert list(summary.to_json()) == ["dt", "node_error_m", "formation_error_m", "zone_excess_m",
+                                       "min_separation_m", "separation_at", "separation_shortfall_m",
+                                       "min_clearance_m", "clearance_at", "bound_excess",
+                                       "energy_excess"]

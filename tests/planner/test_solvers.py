@@ -1,0 +1,37 @@
+"""The solver backends: the registry, and a backend that updates its workspace in place giving
+the answer a fresh one gives."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from rendezvous.planner.kernel.options import ALL_AVOIDANCE
+from rendezvous.planner.solvers import SOLVERS, ClarabelBackend, make_backend
+
+TRUST = np.array([300.0, 300.0, 50.0, 5.0, 0.5, 0.2])
+
+
+def test_registry():
+    assert set(SOLVERS) == {"clarabel", "osqp", "cvxpy"}
+    assert isinstance(make_backend("clarabel"), ClarabelBackend)
+    with pytest.raises(ValueError, match="unknown solver 'gurobi'; expected one of clarabel"):
+        make_backend("gurobi")
+
+
+def test_an_updated_workspace_solves_like_a_fresh_one(case):
+    s, tr, nom = case(n=3)
+    act = tr.active_avoidance(nom, TRUST)
+    first = tr.program(nom, TRUST, ALL_AVOIDANCE, active=act)
+    moved = nom.copy()
+    moved.states[:, 1:, 0] += 2.0
+    second = tr.program(moved, TRUST * 0.8, ALL_AVOIDANCE, active=act)
+    assert first.pattern == second.pattern  # so the backend updates numbers only
+    reused = ClarabelBackend(tol=1e-8)
+    assert reused.solve(first).ok
+    a = reused.solve(second)
+    b = ClarabelBackend(tol=1e-8).solve(second)
+    assert a.ok and b.ok and a.status == "solved"
+    np.testing.assert_allclose(a.z, b.z, atol=1e-5)
+    infeasible = tr.program(nom, np.full(6, 1e-3), ALL_AVOIDANCE)
+    r = ClarabelBackend().solve(infeasible)
+    assert not r.ok and r.z is None and r.status == "infeasible"
