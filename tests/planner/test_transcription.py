@@ -5,30 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from rendezvous.planner.assignment import assign
-from rendezvous.planner.guess import initial_guess
-from rendezvous.planner.lowlevel import course_turns
-from rendezvous.planner.scenario import load_scenario
 from rendezvous.planner.solvers import ClarabelBackend, CvxpyBackend, OsqpBackend
-from rendezvous.planner.transcription import (
-    ALL_AVOIDANCE,
-    NO_AVOIDANCE,
-    Nominal,
-    Transcription,
-    TranscriptionOptions,
-)
-
-
-def setup(configs, name="paper-v", n=None, **options):  # noqa: ANN001
-    s = load_scenario(configs / f"{name}.toml")
-    if n is not None:
-        s = s.first(n)
-    a = assign(s)
-    g = initial_guess(s, a)
-    S = np.array([t.states for t in g])
-    U = np.array([t.controls for t in g])
-    tr = Transcription(s, a.points, TranscriptionOptions(**options), course_turns(S, s.final.course))
-    return s, tr, Nominal(S, U, np.array(s.zone.center))
+from rendezvous.planner.transcription import ALL_AVOIDANCE, NO_AVOIDANCE
 
 
 def avoidance_rows(tr, prog):  # noqa: ANN001
@@ -40,8 +18,8 @@ def avoidance_rows(tr, prog):  # noqa: ANN001
             prog.b[lo + n_obs:lo + n_obs + n_pair])
 
 
-def test_half_spaces_are_tangent_at_the_nominal_and_inside_the_exact_safe_set(configs):
-    s, tr, nom = setup(configs, active_set=False)  # every row present
+def test_half_spaces_are_tangent_at_the_nominal_and_inside_the_exact_safe_set(case):
+    s, tr, nom = case(active_set=False)  # every row present
     trust = np.array([5000.0, 5000.0, 500, 50, 7, 3])
     prog = tr.program(nom, trust, ALL_AVOIDANCE)
     Ao, bo, Ap, bp = avoidance_rows(tr, prog)
@@ -72,8 +50,8 @@ def test_half_spaces_are_tangent_at_the_nominal_and_inside_the_exact_safe_set(co
         assert np.all(d.ravel()[ok_p] >= need[ok_p] - 1e-6)
 
 
-def test_active_set_keeps_every_row_the_trust_region_can_reach(configs):
-    s, tr, nom = setup(configs)
+def test_active_set_keeps_every_row_the_trust_region_can_reach(case):
+    s, tr, nom = case()
     for scale in (1.0, 0.1, 0.01):
         trust = np.array([2000.0, 2000, 200, 20, 6, 3]) * scale
         obs, pairs = tr.active_avoidance(nom, trust)
@@ -84,8 +62,8 @@ def test_active_set_keeps_every_row_the_trust_region_can_reach(configs):
         assert all((a, b + 1, c) in kept for a, b, c in zip(i, k, o, strict=True))
 
 
-def test_linearized_dynamics_rows_predict_the_nonlinear_defect(configs):
-    s, tr, nom = setup(configs, n=2)
+def test_linearized_dynamics_rows_predict_the_nonlinear_defect(case):
+    s, tr, nom = case(n=2)
     prog = tr.program(nom, np.array([100.0, 100, 10, 2, 0.3, 0.1]), NO_AVOIDANCE)
     A = prog.A.tocsr()
     rows = slice(tr.b_slices["dyn"].start, tr.b_slices["dyn"].stop)
@@ -104,8 +82,8 @@ def test_linearized_dynamics_rows_predict_the_nonlinear_defect(configs):
 
 
 @pytest.mark.parametrize("objective", ["l2", "energy"])
-def test_backends_agree_on_a_subproblem(configs, objective):
-    s, tr, nom = setup(configs, n=3, objective=objective)
+def test_backends_agree_on_a_subproblem(case, objective):
+    s, tr, nom = case(n=3, objective=objective)
     prog = tr.program(nom, np.array([300.0, 300, 50, 5, 0.5, 0.2]), ALL_AVOIDANCE)
     a = ClarabelBackend(tol=1e-8).solve(prog)
     b = CvxpyBackend("CLARABEL").solve(prog)
@@ -114,7 +92,7 @@ def test_backends_agree_on_a_subproblem(configs, objective):
     vb = prog.q @ b.z + 0.5 * b.z @ (prog.P @ b.z)
     assert va == pytest.approx(vb, rel=1e-5, abs=1e-6)
     if objective == "energy":
-        s, tr, nom = setup(configs, n=3, objective=objective, zone_polygon=64)
+        s, tr, nom = case(n=3, objective=objective, zone_polygon=64)
         prog = tr.program(nom, np.array([300.0, 300, 50, 5, 0.5, 0.2]), ALL_AVOIDANCE)
         assert not prog.soc
         a = ClarabelBackend(tol=1e-8).solve(prog)
@@ -128,8 +106,8 @@ def test_backends_agree_on_a_subproblem(configs, objective):
             OsqpBackend().solve(prog)
 
 
-def test_soft_form_is_feasible_where_the_hard_form_is_not(configs):
-    s, tr, nom = setup(configs, n=3)
+def test_soft_form_is_feasible_where_the_hard_form_is_not(case):
+    s, tr, nom = case(n=3)
     tiny = np.array([1.0, 1.0, 0.1, 0.01, 1e-3, 1e-3])  # the guess cannot be mended within 1 m
     hard = ClarabelBackend().solve(tr.program(nom, tiny, ALL_AVOIDANCE))
     soft_tr = tr.soft_twin()
