@@ -36,7 +36,7 @@ class LowLevelOptions:
     fine_dt: float = 0.05
 
 
-@dataclass
+@dataclass(frozen=True)
 class LowLevelResult:
     status: PlanStatus
     assignment: Assignment

@@ -73,7 +73,7 @@ class ScpState:
     history: list[dict[str, Any]] = field(default_factory=list)
 
 
-@dataclass
+@dataclass(frozen=True)
 class ScpResult:
     status: ScpStatus
     nominal: Nominal
