@@ -45,8 +45,9 @@ def test_wheel_install_outside_the_repository_runs_the_demo(tmp_path):
     venv.create(env_dir, with_pip=True)
     py = env_dir / "bin" / "python"
     subprocess.run([str(py), "-m", "pip", "install", "-q", str(ROOT)], check=True, cwd=tmp_path, timeout=900)
-    check = subprocess.run([str(py), "-c", "import sys, rendezvous; print(rendezvous.__file__); "
-                            "print([m for m in sys.modules if m.split('.')[0] in ('planner', 'mav', 'sim')])"],
+    code = ("import sys, rendezvous; print(rendezvous.__file__); "
+            "print([m for m in sys.modules if m.split('.')[0] in ('planner', 'mav', 'sim')])")
+    check = subprocess.run([str(py), "-c", code],
                            cwd=tmp_path, capture_output=True, text=True, check=True).stdout.split("\n")
     assert "site-packages" in check[0] and check[1] == "[]"
     demo = subprocess.run([str(env_dir / "bin" / "rendezvous"), "demo", "--out", str(tmp_path / "demo"),

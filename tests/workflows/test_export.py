@@ -8,11 +8,11 @@ import copy
 import json
 
 import pytest
-
-from rendezvous.infra.resources import config_path
 from rendezvous.planner.hierarchy import plan
 from rendezvous.planner.plan_io import plan_to_json
 from rendezvous.planner.scenario import load_scenario
+
+from rendezvous.infra.resources import config_path
 from rendezvous.testing.standalone import StandaloneFleet
 
 
