@@ -14,17 +14,35 @@ import math
 from typing import Any
 
 import numpy as np
+from rendezvous.mav.dialect import (
+    GLOBAL_FRAMES,
+    MAV_FRAME_GLOBAL,
+    MAV_FRAME_GLOBAL_INT,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    MAV_FRAME_GLOBAL_TERRAIN_ALT,
+    MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
+    MAV_FRAME_MISSION,
+    MAV_MISSION_TYPE_ALL,
+    MAV_MISSION_TYPE_FENCE,
+    MAV_MISSION_TYPE_MISSION,
+    MAV_MISSION_TYPE_RALLY,
+    enum_entries,
+)
 from rendezvous.mav.links import mavlink_module
 from rendezvous.mav.missions.items import MissionItem
 
-# frames whose x/y are latitude/longitude
-GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
-# frames whose x/y are local metres
-LOCAL_FRAMES = frozenset({1, 4, 7, 8, 9, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21})
+# frames whose x/y are local metres: every other frame of the dialect but MAV_FRAME_MISSION
+LOCAL_FRAMES = frozenset(set(enum_entries("MAV_FRAME")) - GLOBAL_FRAMES - {MAV_FRAME_MISSION})
 # the same reference, float and integer flavours
-FRAME_EQUIVALENT = {0: 5, 5: 5, 3: 6, 6: 6, 10: 11, 11: 11}
+FRAME_EQUIVALENT = {MAV_FRAME_GLOBAL: MAV_FRAME_GLOBAL_INT, MAV_FRAME_GLOBAL_INT: MAV_FRAME_GLOBAL_INT,
+                    MAV_FRAME_GLOBAL_RELATIVE_ALT: MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                    MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                    MAV_FRAME_GLOBAL_TERRAIN_ALT: MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
+                    MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: MAV_FRAME_GLOBAL_TERRAIN_ALT_INT}
 
-MISSION_TYPE_NAMES = {0: "mission", 1: "fence", 2: "rally", 255: "all"}
+MISSION_TYPE_NAMES = {MAV_MISSION_TYPE_MISSION: "mission", MAV_MISSION_TYPE_FENCE: "fence",
+                      MAV_MISSION_TYPE_RALLY: "rally", MAV_MISSION_TYPE_ALL: "all"}
 
 
 def f32(value: float) -> float:
@@ -33,8 +51,7 @@ def f32(value: float) -> float:
 
 
 def _enum_name(enum: str, code: int) -> str:
-    entry = mavlink_module().enums.get(enum, {}).get(int(code))
-    return entry.name if entry is not None else f"{enum} {int(code)}"
+    return enum_entries(enum).get(int(code), f"{enum} {int(code)}")
 
 
 def mission_result_name(code: int) -> str:

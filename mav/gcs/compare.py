@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from rendezvous.mav.dialect import autopilot as autopilot_named
 from rendezvous.mav.missions.items import MissionItem
 from rendezvous.mav.wire import FRAME_EQUIVALENT, GLOBAL_FRAMES, f32
 
@@ -27,7 +28,7 @@ class Tolerance:
 
     @classmethod
     def for_autopilot(cls, autopilot: str) -> Tolerance:
-        if autopilot == "ardupilot":
+        if autopilot_named(autopilot).home_at_seq0:  # ArduPilot: cm altitudes, whole-metre radii
             return cls(param_abs=0.5, z_abs=0.01, xy_units=1, skip_home=True)
         return cls()
 

@@ -35,6 +35,28 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
+from rendezvous.mav.dialect import (
+    ARDUPILOT,
+    MAV_AUTOPILOT_INVALID,
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_SET_MISSION_CURRENT,
+    MAV_CMD_DO_SET_MODE,
+    MAV_CMD_MISSION_START,
+    MAV_CMD_REQUEST_MESSAGE,
+    MAV_MISSION_ACCEPTED,
+    MAV_MISSION_INVALID_SEQUENCE,
+    MAV_MISSION_OPERATION_CANCELLED,
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_IN_PROGRESS,
+    MAV_RESULT_UNSUPPORTED,
+    MAV_STATE_ACTIVE,
+    MAV_TYPE_GCS,
+    MAVLINK_MSG_ID_HEARTBEAT,
+    MAVLINK_MSG_ID_HOME_POSITION,
+    PLANE_MODE_AUTO,
+    autopilot,
+)
 from rendezvous.mav.gcs.transfer import (
     CommandError,
     DiscoveryError,
@@ -54,23 +76,7 @@ from rendezvous.mav.wire import (
     mission_type_name,
 )
 
-MAV_MISSION_ACCEPTED = 0
-MAV_MISSION_INVALID_SEQUENCE = 13
-MAV_MISSION_OPERATION_CANCELLED = 15
 NOT_FATAL = (MAV_MISSION_INVALID_SEQUENCE, MAV_MISSION_OPERATION_CANCELLED)
-MAV_RESULT_ACCEPTED = 0
-MAV_RESULT_TEMPORARILY_REJECTED = 1
-MAV_RESULT_DENIED = 2
-MAV_RESULT_UNSUPPORTED = 3
-MAV_RESULT_FAILED = 4
-MAV_RESULT_IN_PROGRESS = 5
-MAV_CMD_DO_SET_MODE = 176
-MAV_CMD_DO_SET_MISSION_CURRENT = 224
-MAV_CMD_MISSION_START = 300
-MAV_CMD_COMPONENT_ARM_DISARM = 400
-MAV_CMD_REQUEST_MESSAGE = 512
-ARDUPLANE_AUTO = 10
-MODE_FLAG_ARMED = 128
 
 PROTOCOL_TYPES = frozenset({"MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ITEM", "MISSION_ITEM_INT",
                             "MISSION_COUNT", "MISSION_ACK", "COMMAND_ACK", "MISSION_ITEM_REACHED"})
@@ -200,7 +206,8 @@ class MavlinkLink:
             return
         self._last_heartbeat = time.monotonic()
         try:
-            self.send(self._ml.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))  # MAV_TYPE_GCS, AUTOPILOT_INVALID
+            self.send(self._ml.MAVLink_heartbeat_message(MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0,
+                                                           MAV_STATE_ACTIVE, 3))
         except OSError:
             pass
 
@@ -224,7 +231,7 @@ class MavlinkLink:
             if target not in (None, 0, self.source_system):
                 continue  # addressed to another ground station on the same link
             src = (msg.get_srcSystem(), msg.get_srcComponent())
-            if kind == "HEARTBEAT" and msg.autopilot != 8:
+            if kind == "HEARTBEAT" and msg.autopilot != MAV_AUTOPILOT_INVALID:
                 self._seen[src[0]] = int(msg.autopilot)
             channel = self._channels.get(src)
             if channel is not None:
@@ -518,8 +525,9 @@ def wait_heartbeat(channel: Channel, timeout: float, label: str | None = None) -
         channel.link.send_heartbeat()  # a vehicle on udpin learns our address from it
         # and ask for its HEARTBEAT rather than wait for the next one (MAV_CMD_REQUEST_MESSAGE 0)
         channel.send(mavlink_module().MAVLink_command_long_message(channel.system_id, channel.component_id,
-                                                                   MAV_CMD_REQUEST_MESSAGE, 0, 0, 0, 0, 0,
-                                                                   0, 0, 0))
+                                                                   MAV_CMD_REQUEST_MESSAGE, 0,
+                                                                   MAVLINK_MSG_ID_HEARTBEAT, 0, 0, 0, 0,
+                                                                   0, 0))
     if not ok:
         seen = channel.link.systems_seen
         others = ", ".join(str(s) for s in sorted(seen)) if seen else "none"
@@ -535,7 +543,7 @@ def wait_heartbeat(channel: Channel, timeout: float, label: str | None = None) -
     hb = channel.latest["HEARTBEAT"]
     return VehicleInfo(system_id=channel.system_id, component_id=channel.component_id,
                        autopilot=int(hb.autopilot), vehicle_type=int(hb.type), base_mode=int(hb.base_mode),
-                       custom_mode=int(hb.custom_mode), armed=bool(hb.base_mode & MODE_FLAG_ARMED))
+                       custom_mode=int(hb.custom_mode), armed=bool(hb.base_mode & MAV_MODE_FLAG_SAFETY_ARMED))
 
 
 class PymavlinkSession:
@@ -570,7 +578,8 @@ class PymavlinkSession:
         """The vehicle's home (lat, lon deg, alt AMSL m) from HOME_POSITION, requested if not seen."""
         if "HOME_POSITION" not in self.channel.latest:
             try:
-                self.client.command(MAV_CMD_REQUEST_MESSAGE, 242, timeout=timeout / 3)
+                self.client.command(MAV_CMD_REQUEST_MESSAGE, MAVLINK_MSG_ID_HOME_POSITION,
+                                    timeout=timeout / 3)
             except CommandError:
                 return None
             self.channel.wait_for(lambda: "HOME_POSITION" in self.channel.latest, timeout)
@@ -586,7 +595,7 @@ class PymavlinkSession:
 
     def is_armed(self) -> bool:
         hb = self.channel.latest.get("HEARTBEAT")
-        return bool(hb is not None and hb.base_mode & MODE_FLAG_ARMED)
+        return bool(hb is not None and hb.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
 
     def arm(self, timeout: float) -> None:
         """Arm, retrying refusals (ArduPlane refuses for a while after boot) until `timeout`."""
@@ -601,10 +610,10 @@ class PymavlinkSession:
                                    MAV_CMD_COMPONENT_ARM_DISARM, result)
             time.sleep(0.5)
 
-    def start(self, autopilot: str) -> int:
+    def start(self, name: str) -> int:
         """Switch to the mission now: AUTO mode on ArduPilot, MAV_CMD_MISSION_START otherwise."""
-        if autopilot == "ardupilot":
-            return self.client.command(MAV_CMD_DO_SET_MODE, 1, ARDUPLANE_AUTO)
+        if autopilot(name) is ARDUPILOT:  # DO_SET_MODE: base mode flag 1 (custom), custom mode AUTO
+            return self.client.command(MAV_CMD_DO_SET_MODE, 1, PLANE_MODE_AUTO)
         return self.client.command(MAV_CMD_MISSION_START, 0, 0)
 
     def close(self) -> None:

@@ -15,6 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
+from rendezvous.mav.dialect import autopilot_of
 from rendezvous.mav.missions.items import MissionItem
 
 
@@ -88,7 +89,7 @@ class VehicleInfo:
     @property
     def autopilot_name(self) -> str:
         """'ardupilot', 'px4' or 'generic' from the HEARTBEAT's autopilot field."""
-        return {3: "ardupilot", 12: "px4"}.get(self.autopilot, "generic")
+        return autopilot_of(self.autopilot).name
 
 
 class VehicleSession(Protocol):

@@ -29,6 +29,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from rendezvous.mav.dialect import autopilot as autopilot_named
 from rendezvous.mav.gcs.compare import compare_missions
 from rendezvous.mav.gcs.transfer import CommandError, MissionTimeout, TransferTiming, VerifyError
 from rendezvous.mav.gcs.vehicles import Vehicle
@@ -177,7 +178,7 @@ def _session(link: Any, vehicle: Vehicle, backend: str, timing: TransferTiming |
 
 
 def _first_item(autopilot: str, items: list[MissionItem]) -> int:
-    return 1 if autopilot == "ardupilot" and len(items) > 1 else 0
+    return 1 if autopilot_named(autopilot).home_at_seq0 and len(items) > 1 else 0
 
 
 def _run_vehicle(job: UploadJob, session: Any, report: VehicleReport, *, autopilot: str | None, fence: bool,

@@ -12,12 +12,19 @@ Every file is complete on its own:
   (frame GLOBAL_INT, as MAVSDK's importer does).
 - `.waypoints`: "QGC WPL 110", one tab-separated line per item (INDEX CURRENT FRAME COMMAND
   P1 P2 P3 P4 LAT LON ALT AUTOCONTINUE), lat/lon with exactly 7 decimals written from the
-  integers (exact), params and altitude with full float precision. It has no place for a fence or
-  for home, except ArduPilot's home as line 0.
+  integers (exact), params and altitude with full float precision. Line 0 is home, whatever the
+  autopilot: QGroundControl reads the first item of a `QGC WPL 110` file as the planned home
+  position and the rest as the mission. An ArduPilot mission's seq-0 item is its home already; a
+  PX4 or generic mission gets a home line (NAV_WAYPOINT, MAV_FRAME_GLOBAL, home AMSL) before its
+  items, which then carry seq + 1. Reading gives home from line 0 and, for a flavour without a
+  home item (`autopilot` px4 / generic), the items after it renumbered from 0. No fence.
 - `.mission.json` ("rendezvous.mission/1"): the MISSION_ITEM_INT fields of every item, the fence
   items, home, autopilot, and the planned time of each NAV item of the timed path.
 
-Values are written so that reading back gives the same integers and float32 values.
+Values are written so that reading back gives the same integers and float32 values. Readers
+accept a UTF-8 byte order mark. The formats are classes behind one registry (`FORMAT_REGISTRY`,
+`mission_format(name)`, `format_of(path)`): a new format is one class with its name, suffix,
+writer and reader.
 """
 
 from __future__ import annotations
@@ -25,18 +32,27 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from rendezvous.mav.dialect import (
+    AMSL_FRAMES,
+    GLOBAL_FRAMES,
+    MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION,
+    MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
+    MAV_CMD_NAV_LAST,
+    MAV_TYPE_FIXED_WING,
+    RELATIVE_FRAMES,
+    autopilot_of,
+)
+from rendezvous.mav.dialect import autopilot as autopilot_named
 from rendezvous.mav.missions.items import (
     CMD_DO_CHANGE_SPEED,
     CMD_NAV_WAYPOINT,
     FRAME_GLOBAL,
     FRAME_GLOBAL_INT,
-    FRAME_GLOBAL_RELATIVE_ALT,
-    FRAME_GLOBAL_RELATIVE_ALT_INT,
     MISSION_TYPE_FENCE,
     MISSION_TYPE_MISSION,
     MissionItem,
@@ -45,12 +61,7 @@ from rendezvous.mav.missions.items import (
 from rendezvous.infra.errors import InputError, read_text
 
 MISSION_FORMAT = "rendezvous.mission/1"
-FORMATS = {"qgc": ".plan", "wpl": ".waypoints", "json": ".mission.json"}
-FIRMWARE = {"ardupilot": 3, "px4": 12, "generic": 0}
-VEHICLE_FIXED_WING = 1
-GLOBAL_FRAMES = {FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT, FRAME_GLOBAL_INT,
-                 FRAME_GLOBAL_RELATIVE_ALT_INT, 10, 11}
-RELATIVE_FRAMES = {FRAME_GLOBAL_RELATIVE_ALT, FRAME_GLOBAL_RELATIVE_ALT_INT}
+VEHICLE_FIXED_WING = MAV_TYPE_FIXED_WING
 ITEM_FIELDS = tuple(f.name for f in fields(MissionItem))
 WPL_HEADER = "QGC WPL 110"
 
@@ -122,27 +133,27 @@ def default_cruise_speed(items: Sequence[MissionItem]) -> float:
 def qgc_plan_dict(mf: MissionFile, cruise_speed: float | None = None, hover_speed: float = 5.0
                   ) -> dict[str, Any]:
     """The .plan JSON object of a mission file."""
-    autopilot = mf.autopilot or "generic"
+    flavour = autopilot_named(mf.autopilot)
     items = list(mf.items)
     home = mf.home
-    if autopilot == "ardupilot" and items and items[0].seq == 0:
+    if flavour.home_at_seq0 and items and items[0].seq == 0:
         # the home slot is plannedHomePosition (what a vehicle holds there is its home)
         home = (items[0].lat, items[0].lon, float(items[0].z))
         items = items[1:]
-    if home is None:
-        raise ValueError("a .plan needs a home position (plannedHomePosition)")
+    if home is None:  # plannedHomePosition is required: a downloaded mission without HOME_POSITION
+        home = _guess_home(items)
     circles = []
     for it in mf.fence:
-        if it.command in (5003, 5004):
+        if it.command in (MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION):
             circles.append({"circle": {"center": [_deg(it.x), _deg(it.y)], "radius": it.param1},
-                            "inclusion": it.command == 5003, "version": 1})
+                            "inclusion": it.command == MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, "version": 1})
     return {
         "fileType": "Plan",
         "geoFence": {"circles": circles, "polygons": [], "version": 2},
         "groundStation": "rendezvous",
         "mission": {
             "cruiseSpeed": cruise_speed if cruise_speed is not None else default_cruise_speed(items),
-            "firmwareType": FIRMWARE.get(autopilot, 0),
+            "firmwareType": flavour.firmware_type,
             "hoverSpeed": hover_speed,
             "items": [_qgc_item(it, n + 1) for n, it in enumerate(items)],
             "plannedHomePosition": [home[0], home[1], home[2]],
@@ -164,8 +175,13 @@ def _need(obj: Any, key: str, kind: type | tuple[type, ...], source: str, where:
     return v
 
 
+def read_mission_text(path: str | Path) -> str:
+    """A mission file's text (UTF-8, a leading byte order mark dropped), or `MissionFileError`."""
+    return read_text(path, MissionFileError).removeprefix("\ufeff")
+
+
 def _load_json(path: Path) -> Any:
-    text = read_text(path, MissionFileError)
+    text = read_mission_text(path)
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:
@@ -200,7 +216,7 @@ def read_qgc_plan(path: str | Path) -> MissionFile:
     if mission.get("version") != 2:
         raise MissionFileError(src, "mission.version", f"expected 2, got {mission.get('version')!r}")
     firmware = mission.get("firmwareType", 0)
-    autopilot = {v: k for k, v in FIRMWARE.items()}.get(firmware, "generic")
+    flavour = autopilot_of(firmware if isinstance(firmware, int) else 0)
     raw_home = mission.get("plannedHomePosition")
     home = None
     if raw_home is not None:
@@ -226,7 +242,7 @@ def read_qgc_plan(path: str | Path) -> MissionFile:
                                  z=pv[6] if math.isfinite(pv[6]) else 0.0))
     if items:
         items[0] = MissionItem(**{**asdict(items[0]), "current": 1})
-    if autopilot == "ardupilot" and home is not None:
+    if flavour.home_at_seq0 and home is not None:
         items = [_home_item(home)] + [it.with_seq(k + 1) for k, it in enumerate(items)]
     fence = []
     geo = data.get("geoFence", {})
@@ -239,11 +255,12 @@ def read_qgc_plan(path: str | Path) -> MissionFile:
             raise MissionFileError(src, where, "expected {circle: {center: [lat, lon], radius}, "
                                                "inclusion}") from None
         fence.append(MissionItem(seq=len(fence), frame=FRAME_GLOBAL,
-                                 command=5003 if c.get("inclusion") else 5004,
+                                 command=(MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION if c.get("inclusion")
+                                          else MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION),
                                  current=1 if not fence else 0, autocontinue=0, param1=float(radius),
                                  x=round(lat * 1e7), y=round(lon * 1e7),
                                  mission_type=MISSION_TYPE_FENCE))
-    return MissionFile(items=items, home=home, autopilot=autopilot, fence=fence,
+    return MissionFile(items=items, home=home, autopilot=flavour.name, fence=fence,
                        metadata={"cruiseSpeed": mission.get("cruiseSpeed")}, source=src)
 
 
@@ -255,32 +272,63 @@ def _wpl_coord(v: int, frame: int) -> str:
     return _e7_text(v) if frame in GLOBAL_FRAMES else str(int(v))
 
 
-def wpl_text(items: Sequence[MissionItem]) -> str:
-    lines = [WPL_HEADER]
+def _wpl_line(it: MissionItem) -> str:
+    return "\t".join([
+        str(it.seq), str(it.current), str(it.frame), str(it.command),
+        repr(float(it.param1)), repr(float(it.param2)), repr(float(it.param3)),
+        repr(float(it.param4)), _wpl_coord(it.x, it.frame), _wpl_coord(it.y, it.frame),
+        repr(float(it.z)), str(it.autocontinue)])
+
+
+def home_line_item(home: tuple[float, float, float]) -> MissionItem:
+    """The line-0 item of a WPL file for a flavour without a home item: home as a NAV_WAYPOINT in
+    MAV_FRAME_GLOBAL (AMSL), as Mission Planner writes it."""
+    return MissionItem(seq=0, frame=FRAME_GLOBAL, command=CMD_NAV_WAYPOINT, x=round(home[0] * 1e7),
+                       y=round(home[1] * 1e7), z=_f32(home[2]))
+
+
+def _guess_home(items: Sequence[MissionItem]) -> tuple[float, float, float]:
+    """Home for a mission written without one: the first positional item, at its altitude when that
+    is AMSL, else 0 m (QGroundControl shows it; nothing reads it back as the vehicle's home)."""
     for it in items:
-        lines.append("\t".join([
-            str(it.seq), str(it.current), str(it.frame), str(it.command),
-            repr(float(it.param1)), repr(float(it.param2)), repr(float(it.param3)),
-            repr(float(it.param4)), _wpl_coord(it.x, it.frame), _wpl_coord(it.y, it.frame),
-            repr(float(it.z)), str(it.autocontinue)]))
-    return "\n".join(lines) + "\n"
+        if it.command < MAV_CMD_NAV_LAST and it.frame in GLOBAL_FRAMES and (it.x or it.y):
+            return it.lat, it.lon, float(it.z) if it.frame in AMSL_FRAMES else 0.0
+    return 0.0, 0.0, 0.0
+
+
+def wpl_lines(mf: MissionFile) -> list[MissionItem]:
+    """The items of the WPL file of `mf`, line 0 (home) first (see the module docstring)."""
+    items = list(mf.items)
+    if autopilot_named(mf.autopilot).home_at_seq0 and items and items[0].seq == 0:
+        return items
+    home = mf.home if mf.home is not None else _guess_home(items)
+    return [home_line_item(home)] + [it.with_seq(k + 1) for k, it in enumerate(items)]
+
+
+def wpl_text(mf: MissionFile | Sequence[MissionItem]) -> str:
+    """A QGC WPL 110 file: the header, then line 0 = home, then the mission items."""
+    if not isinstance(mf, MissionFile):  # bare items: written as they are (line 0 must be home)
+        mf = MissionFile(items=list(mf), autopilot="ardupilot")
+    return "\n".join([WPL_HEADER] + [_wpl_line(it) for it in wpl_lines(mf)]) + "\n"
 
 
 def ardupilot_home(items: Sequence[MissionItem]) -> tuple[float, float, float] | None:
     """Home from ArduPilot's convention: seq 0 a NAV_WAYPOINT in an AMSL frame followed directly by
     another NAV item (our timed missions put a DO_CHANGE_SPEED after their first waypoint)."""
     if (len(items) >= 2 and items[0].seq == 0 and items[0].command == CMD_NAV_WAYPOINT
-            and items[0].frame in (FRAME_GLOBAL, FRAME_GLOBAL_INT) and items[1].command < 100):
+            and items[0].frame in AMSL_FRAMES and items[1].command < MAV_CMD_NAV_LAST):
         return items[0].lat, items[0].lon, float(items[0].z)
     return None
 
 
-def read_wpl(path: str | Path, home: tuple[float, float, float] | None = None) -> MissionFile:
-    """A QGC WPL 110 file; home is the given one, else ArduPilot's line 0 (see `ardupilot_home`)."""
+def read_wpl(path: str | Path, home: tuple[float, float, float] | None = None,
+             autopilot: str | None = None) -> MissionFile:
+    """A QGC WPL 110 file. Home: the given one, else line 0 (QGroundControl's rule) when it is a
+    NAV_WAYPOINT in an AMSL frame. Items: every line; with `autopilot` px4 or generic, the lines
+    after line 0, renumbered from 0 (what such a vehicle holds)."""
     p = Path(path)
     src = str(p)
-    text = read_text(p, MissionFileError)
-    lines = text.splitlines()
+    lines = read_mission_text(p).splitlines()
     if not lines or lines[0].strip() != WPL_HEADER:
         raise MissionFileError(src, "line 1", f"expected the header {WPL_HEADER!r}")
     items = []
@@ -300,7 +348,20 @@ def read_wpl(path: str | Path, home: tuple[float, float, float] | None = None) -
         except ValueError as exc:
             raise MissionFileError(src, f"line {n}", f"bad number ({exc})") from None
     items.sort(key=lambda it: it.seq)
-    return MissionFile(items=items, home=home or ardupilot_home(items), source=src)
+    line0 = items[0] if items else None
+    if home is None and line0 is not None and line0.command == CMD_NAV_WAYPOINT \
+            and line0.frame in AMSL_FRAMES:
+        home = (line0.lat, line0.lon, float(line0.z))
+    if autopilot is not None:
+        try:
+            flavour = autopilot_named(autopilot)
+        except ValueError as exc:
+            raise MissionFileError(src, "autopilot", str(exc)) from None
+        if not flavour.home_at_seq0 and items:
+            items = [it.with_seq(k) for k, it in enumerate(items[1:])]
+            if items and not any(it.current for it in items):
+                items[0] = replace(items[0], current=1)
+    return MissionFile(items=items, home=home, autopilot=autopilot, source=src)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -368,29 +429,89 @@ def read_mission_json(path: str | Path) -> MissionFile:
 
 
 # ------------------------------------------------------------------------------------------------
-# dispatch
+# the registry of formats
+
+
+class MissionFormat:
+    """One mission file format: its name (`--format`), the suffix export writes, the suffixes it
+    reads, whether it holds a fence, its writer and its reader."""
+
+    name: str = ""
+    suffix: str = ""
+    reads: tuple[str, ...] = ()
+    has_fence: bool = False
+    description: str = ""
+
+    def text(self, mf: MissionFile, cruise_speed: float | None = None) -> str:
+        raise NotImplementedError
+
+    def read(self, path: str | Path, home: tuple[float, float, float] | None = None,
+             autopilot: str | None = None) -> MissionFile:
+        raise NotImplementedError
+
+
+class QgcPlanFormat(MissionFormat):
+    name, suffix, reads, has_fence = "qgc", ".plan", (".plan",), True
+    description = "QGroundControl .plan"
+
+    def text(self, mf: MissionFile, cruise_speed: float | None = None) -> str:
+        return json.dumps(qgc_plan_dict(mf, cruise_speed), indent=2) + "\n"
+
+    def read(self, path: str | Path, home: tuple[float, float, float] | None = None,
+             autopilot: str | None = None) -> MissionFile:
+        return read_qgc_plan(path)
+
+
+class WplFormat(MissionFormat):
+    name, suffix, reads, has_fence = "wpl", ".waypoints", (".waypoints", ".txt", ".wpl"), False
+    description = "QGC WPL 110 (.waypoints)"
+
+    def text(self, mf: MissionFile, cruise_speed: float | None = None) -> str:
+        return wpl_text(mf)
+
+    def read(self, path: str | Path, home: tuple[float, float, float] | None = None,
+             autopilot: str | None = None) -> MissionFile:
+        return read_wpl(path, home, autopilot)
+
+
+class MissionJsonFormat(MissionFormat):
+    name, suffix, reads, has_fence = "json", ".mission.json", (".json",), True
+    description = "rendezvous mission JSON"
+
+    def text(self, mf: MissionFile, cruise_speed: float | None = None) -> str:
+        return json.dumps(mission_json_dict(mf), indent=1) + "\n"
+
+    def read(self, path: str | Path, home: tuple[float, float, float] | None = None,
+             autopilot: str | None = None) -> MissionFile:
+        return read_mission_json(path)
+
+
+FORMAT_REGISTRY: dict[str, MissionFormat] = {f.name: f for f in (QgcPlanFormat(), WplFormat(),
+                                                                  MissionJsonFormat())}
+FORMATS = {name: f.suffix for name, f in FORMAT_REGISTRY.items()}  # name -> the suffix export writes
+MISSION_SUFFIXES = tuple(f.suffix for f in FORMAT_REGISTRY.values())
+
+
+def mission_format(name: str) -> MissionFormat:
+    """The format called `name` (`ValueError` naming the choices otherwise)."""
+    try:
+        return FORMAT_REGISTRY[name]
+    except KeyError:
+        raise ValueError(f"unknown format {name!r}; expected one of {tuple(FORMAT_REGISTRY)}") from None
 
 
 def format_of(path: str | Path) -> str:
+    """The name of the format a file is read as, from its suffix."""
     name = Path(path).name.lower()
-    if name.endswith(".plan"):
-        return "qgc"
-    if name.endswith(".json"):
-        return "json"
-    if name.endswith((".waypoints", ".txt", ".wpl")):
-        return "wpl"
-    raise MissionFileError(path, None, "unknown mission file type: expected .plan, .waypoints or "
-                                       ".mission.json")
+    for f in FORMAT_REGISTRY.values():
+        if name.endswith(f.reads):
+            return f.name
+    known = ", ".join(f.suffix for f in FORMAT_REGISTRY.values())
+    raise MissionFileError(path, None, f"unknown mission file type: expected {known}")
 
 
 def mission_file_text(mf: MissionFile, fmt: str, cruise_speed: float | None = None) -> str:
-    if fmt == "qgc":
-        return json.dumps(qgc_plan_dict(mf, cruise_speed), indent=2) + "\n"
-    if fmt == "wpl":
-        return wpl_text(mf.items)
-    if fmt == "json":
-        return json.dumps(mission_json_dict(mf), indent=1) + "\n"
-    raise ValueError(f"unknown format {fmt!r}; expected one of {tuple(FORMATS)}")
+    return mission_format(fmt).text(mf, cruise_speed)
 
 
 def write_mission_file(path: str | Path, mf: MissionFile, fmt: str | None = None,
@@ -403,11 +524,7 @@ def write_mission_file(path: str | Path, mf: MissionFile, fmt: str | None = None
     return p
 
 
-def read_mission_file(path: str | Path, home: tuple[float, float, float] | None = None) -> MissionFile:
-    """Any of the three formats, by file name."""
-    fmt = format_of(path)
-    if fmt == "qgc":
-        return read_qgc_plan(path)
-    if fmt == "json":
-        return read_mission_json(path)
-    return read_wpl(path, home)
+def read_mission_file(path: str | Path, home: tuple[float, float, float] | None = None,
+                      autopilot: str | None = None) -> MissionFile:
+    """Any registered format, by file name (`autopilot`: see `read_wpl`)."""
+    return mission_format(format_of(path)).read(path, home, autopilot)

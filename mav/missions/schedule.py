@@ -35,16 +35,21 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from rendezvous.mav.dialect import (
+    AMSL_FRAMES,
+    MAV_CMD_NAV_LAND,
+    MAV_CMD_NAV_LOITER_TO_ALT,
+    MAV_CMD_NAV_LOITER_TURNS,
+    MAV_CMD_NAV_SPLINE_WAYPOINT,
+    MAV_CMD_NAV_TAKEOFF,
+    RELATIVE_FRAMES,
+)
 from rendezvous.mav.missions.geodesy import geodetic_to_local, home_of, horizontal_distances
 from rendezvous.mav.missions.items import (
     CMD_DO_CHANGE_SPEED,
     CMD_NAV_LOITER_TIME,
     CMD_NAV_LOITER_UNLIM,
     CMD_NAV_WAYPOINT,
-    FRAME_GLOBAL,
-    FRAME_GLOBAL_INT,
-    FRAME_GLOBAL_RELATIVE_ALT,
-    FRAME_GLOBAL_RELATIVE_ALT_INT,
     MISSION_TYPE_MISSION,
     SPEED_AIRSPEED,
     SPEED_GROUNDSPEED,
@@ -53,16 +58,14 @@ from rendezvous.mav.missions.items import (
 
 from rendezvous.infra.errors import InputError
 
-CMD_NAV_LOITER_TURNS = 18
-CMD_NAV_LAND = 21
-CMD_NAV_TAKEOFF = 22
-CMD_NAV_LOITER_TO_ALT = 31
-CMD_NAV_SPLINE_WAYPOINT = 82
+CMD_NAV_LOITER_TURNS = MAV_CMD_NAV_LOITER_TURNS
+CMD_NAV_LAND = MAV_CMD_NAV_LAND
+CMD_NAV_TAKEOFF = MAV_CMD_NAV_TAKEOFF
+CMD_NAV_LOITER_TO_ALT = MAV_CMD_NAV_LOITER_TO_ALT
+CMD_NAV_SPLINE_WAYPOINT = MAV_CMD_NAV_SPLINE_WAYPOINT
 POSITIONAL_NAV = {CMD_NAV_WAYPOINT, CMD_NAV_LOITER_UNLIM, CMD_NAV_LOITER_TURNS, CMD_NAV_LOITER_TIME,
                   CMD_NAV_LAND, CMD_NAV_TAKEOFF, CMD_NAV_LOITER_TO_ALT, CMD_NAV_SPLINE_WAYPOINT}
 LOITERS = {CMD_NAV_LOITER_UNLIM, CMD_NAV_LOITER_TURNS, CMD_NAV_LOITER_TIME, CMD_NAV_LOITER_TO_ALT}
-AMSL_FRAMES = {FRAME_GLOBAL, FRAME_GLOBAL_INT}
-RELATIVE_FRAMES = {FRAME_GLOBAL_RELATIVE_ALT, FRAME_GLOBAL_RELATIVE_ALT_INT}
 
 
 class ScheduleError(InputError):
@@ -142,14 +145,22 @@ def _sets_speed(item: MissionItem) -> bool:
             and int(item.param1) in (SPEED_AIRSPEED, SPEED_GROUNDSPEED))
 
 
-def recover_schedule(items: Iterable[MissionItem], home: Any) -> Schedule:
+def recover_schedule(items: Iterable[MissionItem], home: Any = None) -> Schedule:
     """The timed reference path of a mission (see the module docstring for the rules).
 
     `home` is (lat, lon, alt AMSL) or an `Origin`-like object; relative altitudes refer to it.
+    Without a home (None) a mission whose waypoints are all AMSL is timed around its first
+    waypoint; one with relative altitudes raises `ScheduleError`.
     """
-    h = home_of(home)
     mission = sorted((it for it in items if it.mission_type == MISSION_TYPE_MISSION),
                      key=lambda it: it.seq)
+    if home is None:
+        nav = [it for it in mission if it.command in POSITIONAL_NAV]
+        if any(it.frame not in AMSL_FRAMES for it in nav):
+            raise ScheduleError("mission", "home", "relative altitudes need a home position, and the "
+                                                   "mission file has none")
+        home = (nav[0].lat, nav[0].lon, float(nav[0].z)) if nav else (0.0, 0.0, 0.0)
+    h = home_of(home)
     first_speed = next((i for i, it in enumerate(mission) if _sets_speed(it)), None)
     if first_speed is None:
         raise ScheduleError("mission", None, "carries no timing: no DO_CHANGE_SPEED item with a "

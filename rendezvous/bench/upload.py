@@ -19,23 +19,16 @@ import time
 from pathlib import Path
 from typing import Any
 
+from rendezvous.infra.output import write_json
+from rendezvous.mav.dialect import autopilot as autopilot_named
 from rendezvous.mav.gcs.compare import compare_missions
 from rendezvous.mav.gcs.upload import Missions, UploadJob, upload_all
 from rendezvous.mav.gcs.vehicles import Vehicle
 from rendezvous.mav.links import parse_link
-from rendezvous.mav.vehicle.endpoint import (
-    MAV_AUTOPILOT_ARDUPILOTMEGA,
-    MAV_AUTOPILOT_GENERIC,
-    MAV_AUTOPILOT_PX4,
-)
-
-from rendezvous.infra.output import write_json
 from rendezvous.testing.relay import LossyRelay
 from rendezvous.testing.standalone import StandaloneFleet
 
 TARGETS = {"loopback": 2.0, "lossy": 10.0}
-AUTOPILOT_CODES = {"ardupilot": MAV_AUTOPILOT_ARDUPILOTMEGA, "px4": MAV_AUTOPILOT_PX4,
-                   "generic": MAV_AUTOPILOT_GENERIC}
 
 
 def _plan(plan_path: Path | None, scenario_path: Path) -> tuple[Any, str]:
@@ -54,7 +47,8 @@ def _plan(plan_path: Path | None, scenario_path: Path) -> tuple[Any, str]:
 
 def one_run(missions: dict[int, list[Any]], autopilot: str, backend: str, loss: float, seed: int) -> dict:
     ids = list(missions)
-    fleet = StandaloneFleet.create(ids, autopilot=AUTOPILOT_CODES[autopilot], moving=False, max_seconds=120.0)
+    fleet = StandaloneFleet.create(ids, autopilot=autopilot_named(autopilot).mav_autopilot, moving=False,
+                                   max_seconds=120.0)
     relays: list[LossyRelay] = []
     try:
         fleet.start()

@@ -55,10 +55,9 @@ def summary_table(plan: Any, missions: dict[int, Any], names: dict[int, str]) ->
 
 
 def cmd_export(args: argparse.Namespace) -> int:
+    from rendezvous.infra.errors import PlanError
     from rendezvous.mav.missions.build import MissionOptions, build_missions
     from rendezvous.mav.missions.formats import FORMATS
-
-    from rendezvous.infra.errors import PlanError
     from rendezvous.workflows.export import load_exportable_plan, write_missions
 
     path = args.plan / "plan.json" if args.plan.is_dir() else args.plan

@@ -27,9 +27,8 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from rendezvous.mav.missions.items import AUTOPILOTS
-
 from rendezvous.cli.args import positive
+from rendezvous.mav.missions.items import AUTOPILOTS
 
 
 def _signing_args(p: Any) -> None:
@@ -114,13 +113,12 @@ def report_table(reports: list[Any]) -> str:
 def cmd_upload(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
+    from rendezvous.infra.errors import PlanError
+    from rendezvous.infra.progress import Progress
     from rendezvous.mav.gcs.upload import Missions, UploadJob, upload_all
     from rendezvous.mav.gcs.vehicles import VehiclesError, find_vehicle, load_vehicles
     from rendezvous.mav.missions.build import MissionOptions, timed_mission
     from rendezvous.mav.missions.fence import fence_items
-
-    from rendezvous.infra.errors import PlanError
-    from rendezvous.infra.progress import Progress
     from rendezvous.workflows.export import load_exportable_plan
 
     path = args.plan / "plan.json" if args.plan.is_dir() else args.plan

@@ -10,9 +10,8 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from rendezvous.mav.missions.formats import FORMATS, MissionFile, mission_file_text
-
 from rendezvous.infra.errors import PlanError
+from rendezvous.mav.missions.formats import FORMATS, MissionFile, mission_file_text
 
 
 def load_exportable_plan(path: str | Path, force: bool = False) -> Any:

@@ -19,14 +19,16 @@ from pymavlink.dialects.v20 import common as mavlink2
 from rendezvous.mav.missions.build import MissionOptions, build_missions
 from rendezvous.mav.missions.fence import fence_items
 from rendezvous.mav.missions.formats import (
+    FORMATS,
     MissionFile,
     MissionFileError,
+    home_line_item,
     read_mission_file,
     read_mission_json,
     read_qgc_plan,
     read_wpl,
 )
-from rendezvous.mav.missions.items import MissionItem
+from rendezvous.mav.missions.items import CMD_NAV_WAYPOINT, MissionItem
 from rendezvous.mav.missions.schedule import recover_schedule
 from rendezvous.planner.assignment import assign
 from rendezvous.planner.guess import guess_plan
@@ -153,12 +155,16 @@ def test_plan_file_contents(plan, tmp_path):
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
 def test_wpl_read_by_mavsdk_and_pymavlink(plan, tmp_path, autopilot):
     out, _, missions = export(plan, tmp_path, "wpl", autopilot, altitude="amsl")
+    home = (47.397742, 8.545594, 488.0)
     with mavsdk_mission_raw(autopilot) as raw:
         for uav, tm in missions.items():
             path = out / f"uav{uav}.waypoints"
             lines = path.read_text().splitlines()
-            assert lines[0] == "QGC WPL 110" and len(lines) == len(tm.items) + 1
-            for line, it in zip(lines[1:], tm.items, strict=True):
+            # line 0 is home for every flavour: ArduPilot's own seq-0 item, else a home line
+            in_file = tm.items if autopilot == "ardupilot" else [home_line_item(home)] + [
+                it.with_seq(k + 1) for k, it in enumerate(tm.items)]
+            assert lines[0] == "QGC WPL 110" and len(lines) == len(in_file) + 1
+            for line, it in zip(lines[1:], in_file, strict=True):
                 f = line.split("\t")
                 assert len(f) == 12
                 if it.command < 100:
@@ -166,17 +172,18 @@ def test_wpl_read_by_mavsdk_and_pymavlink(plan, tmp_path, autopilot):
             imported = raw.import_mission_planner_mission(str(path)).mission_items
             assert [it.current for it in imported] == [1] + [0] * (len(imported) - 1)  # MAVSDK's rule
             got = [as_tuple(it) for it in imported]
-            mine = [as_tuple(it) for it in tm.items]
+            mine = [as_tuple(it) for it in in_file]
             if autopilot == "ardupilot":
                 # MAVSDK 4.1 puts home at seq 0 for ArduPilot by copying the first line, which in a
                 # Mission Planner file already is home: it is there twice
                 assert got[0][4:] == got[1][4:] == mine[0][4:]
                 got = got[1:]
+            # for PX4, MAVSDK's importer keeps line 0 (home) as a mission item, unlike QGroundControl
             assert [g[1:3] + g[4:] for g in got] == [m[1:3] + m[4:] for m in mine]  # all but seq, current
             # pymavlink's loader: MISSION_ITEM with float lat/lon in degrees
             loader = mavwp.MAVWPLoader()
-            assert loader.load(str(path)) == len(tm.items)
-            for k, it in enumerate(tm.items):
+            assert loader.load(str(path)) == len(in_file)
+            for k, it in enumerate(in_file):
                 w = loader.wp(k)
                 assert (w.seq, w.current, w.frame, w.command, w.autocontinue) == (
                     it.seq, it.current, it.frame, it.command, it.autocontinue)
@@ -187,6 +194,9 @@ def test_wpl_read_by_mavsdk_and_pymavlink(plan, tmp_path, autopilot):
                     assert round(w.x * 1e7) == it.x and round(w.y * 1e7) == it.y
                 assert w.z == pytest.approx(it.z, abs=1e-9)
             assert [as_tuple(it) for it in read_wpl(path).items] == mine
+            assert [as_tuple(it) for it in read_wpl(path, autopilot=autopilot).items] == [
+                as_tuple(it) for it in tm.items]  # what the vehicle holds
+            assert read_wpl(path).home == home
 
 
 def test_json_mission_and_schedules_from_every_file(plan, tmp_path):
@@ -335,3 +345,111 @@ def test_export_plan_checks(plan, tmp_path):
     with pytest.raises(ValueError, match="unknown format"):
         export_plan(plan, tmp_path / "o", "kml", force=True)
     assert not (tmp_path / "o").exists()
+
+
+# ------------------------------------------------------------------------------------------------
+# read the way QGroundControl reads
+
+
+def qgc_load_wpl(path: Path) -> tuple[tuple[float, float, float], list[dict]]:
+    """QGroundControl's reading of a text mission (MissionController::_loadTextMissionFile with
+    MissionItem::load(QTextStream&)): the first line split on spaces must be QGC WPL 110; every
+    following line split on tabs must have exactly 12 fields, else "The mission file is corrupted";
+    the first item's coordinate (params 5-7) becomes the planned home position and is not a mission
+    item; the others are appended as mission items."""
+    lines = path.read_bytes().decode("utf-8").split("\n")
+    if lines and lines[-1] == "":
+        lines.pop()  # QTextStream::atEnd() after the last newline
+    assert lines[0].split(" ") == ["QGC", "WPL", "110"]
+    home = None
+    items = []
+    for line in lines[1:]:
+        f = line.rstrip("\r").split("\t")
+        assert len(f) == 12, f"The mission file is corrupted: {line!r}"
+        item = {"seq": int(f[0]), "current": int(f[1]) == 1, "frame": int(f[2]), "command": int(f[3]),
+                "params": [float(v) for v in f[4:11]], "autocontinue": int(f[11]) == 1}
+        if home is None:
+            home = tuple(item["params"][4:7])
+        else:
+            items.append(item)
+    assert home is not None
+    return home, items
+
+
+def qgc_load_plan(path: Path) -> tuple[tuple[float, float, float], list[dict], int]:
+    """QGroundControl's reading of a .plan (PlanMasterController / MissionController V2): fileType
+    "Plan", version 1, the mission, geoFence and rallyPoints objects; mission version 2 with
+    firmwareType, vehicleType, cruiseSpeed, hoverSpeed, plannedHomePosition [lat, lon, alt] and
+    items of type SimpleItem with autoContinue, command, frame and 7 params."""
+    data = json.loads(path.read_text(encoding="utf-8"))
+    assert data["fileType"] == "Plan" and data["version"] == 1
+    assert {"mission", "geoFence", "rallyPoints", "groundStation"} <= set(data)
+    m = data["mission"]
+    assert m["version"] == 2
+    assert {"firmwareType", "vehicleType", "cruiseSpeed", "hoverSpeed", "plannedHomePosition",
+            "items"} <= set(m)
+    assert len(m["plannedHomePosition"]) == 3
+    items = []
+    for j in m["items"]:
+        assert j["type"] == "SimpleItem" and {"autoContinue", "command", "frame", "params"} <= set(j)
+        assert len(j["params"]) == 7
+        items.append({"frame": j["frame"], "command": j["command"],
+                      "params": [float("nan") if v is None else float(v) for v in j["params"]],
+                      "autocontinue": j["autoContinue"]})
+    return tuple(m["plannedHomePosition"]), items, m["firmwareType"]
+
+
+def _qgc_view(items: list[MissionItem]) -> list[tuple]:
+    return [(it.frame, it.command, *(round(v, 4) for v in (it.param1, it.param2, it.param3, it.param4)),
+             round(it.lat, 7) if it.command < 100 else 0.0, round(it.lon, 7) if it.command < 100 else 0.0,
+             round(float(it.z), 3)) for it in items]
+
+
+def _qgc_items(items: list[dict]) -> list[tuple]:
+    out = []
+    for it in items:
+        p = it["params"]
+        pos = it["command"] < 100
+        out.append((it["frame"], it["command"], *(round(v, 4) for v in p[:4]),
+                    round(p[4], 7) if pos else 0.0, round(p[5], 7) if pos else 0.0, round(p[6], 3)))
+    return out
+
+
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4", "generic"])
+def test_every_flavour_reads_in_qgroundcontrol_with_home_and_all_waypoints(plan, tmp_path, autopilot):
+    home = (47.397742, 8.545594, 488.0)
+    wpl, _, missions = export(plan, tmp_path, "wpl", autopilot)
+    qgc, _, _ = export(plan, tmp_path, "qgc", autopilot)
+    for uav, tm in missions.items():
+        # what QGroundControl shows as the mission: the vehicle's items without its home item
+        expected = _qgc_view(tm.items[1:] if autopilot == "ardupilot" else tm.items)
+        qhome, qitems = qgc_load_wpl(wpl / f"uav{uav}.waypoints")
+        assert qhome == pytest.approx(home, abs=1e-7)
+        assert _qgc_items(qitems) == expected  # no waypoint taken for home
+        assert qitems[0]["command"] == CMD_NAV_WAYPOINT and qitems[0]["current"]  # node 0 first
+        phome, pitems, firmware = qgc_load_plan(qgc / f"uav{uav}.plan")
+        assert phome == pytest.approx(home, abs=1e-7)
+        assert _qgc_items(pitems) == expected
+        assert firmware == {"ardupilot": 3, "px4": 12, "generic": 0}[autopilot]
+
+
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4", "generic"])
+def test_schedule_recovered_from_every_format_and_flavour(plan, tmp_path, autopilot):
+    outs = {fmt: export(plan, tmp_path, fmt, autopilot) for fmt in ("qgc", "wpl", "json")}
+    missions = outs["json"][2]
+    for uav, tm in missions.items():
+        planned = np.array([w.t for w in tm.planned])
+        for fmt, (out, _, _) in outs.items():
+            f = read_mission_file(out / f"uav{uav}{FORMATS[fmt]}")
+            assert f.home == pytest.approx((47.397742, 8.545594, 488.0), abs=1e-7)
+            sched = recover_schedule(f.items, f.home)
+            assert np.max(np.abs(sched.times - planned)) < 0.05, (fmt, uav)
+
+
+def test_readers_accept_a_byte_order_mark(plan, tmp_path):
+    for fmt in ("qgc", "wpl", "json"):
+        out, _, missions = export(plan, tmp_path, fmt, "px4")
+        path = out / f"uav1{FORMATS[fmt]}"
+        plain = read_mission_file(path, autopilot="px4")
+        path.write_bytes(b"\xef\xbb\xbf" + path.read_bytes())
+        assert read_mission_file(path, autopilot="px4").items == plain.items == missions[1].items

@@ -100,7 +100,7 @@ def test_downloads_in_every_format(tmp_path, plan_and_path, run_cli):
                                      "--system-id", 5, "--format", fmt, "--out", out_file)
             assert code == 0, err
             assert f"{len(held)} mission items" in out
-            assert compare_missions(held, read_mission_file(out_file).items) == []
+            assert compare_missions(held, read_mission_file(out_file, autopilot="px4").items) == []
         code, _, err = run_cli("download", "--connection", f"udpout:127.0.0.1:{free_port()}",
                                "--system-id", 5, "--format", "json", "--out", tmp_path / "none.json",
                                "--timeout", "0.5")
