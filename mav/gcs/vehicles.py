@@ -107,7 +107,7 @@ def load_vehicles(path: str | Path) -> list[Vehicle]:
     """Read and validate a vehicles file; errors name the file and the key."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8").removeprefix("\ufeff")
     except FileNotFoundError:
         raise VehiclesError(path, None, "no such file") from None
     except OSError as exc:

@@ -1,12 +1,15 @@
 """A strict reader over one TOML table: typed getters that name the file and dotted key on error.
 
 Every section loader in `rendezvous.planner.scenario` walks its table with a `TableReader`; `finish()` rejects
-keys that no getter asked for, so a misspelt key never passes silently. New sections are added by
+keys that no getter asked for, so a misspelt key never passes silently. A misspelt key is named
+as unknown with the closest known key ("unknown key 'radiuss' (did you mean 'radius'?)"), also
+when the key it stands for is required: the unknown key is reported before the missing one. New sections are added by
 writing one more small function that uses these getters.
 """
 
 from __future__ import annotations
 
+import difflib
 import math
 from collections.abc import Callable
 from pathlib import Path
@@ -15,6 +18,7 @@ from typing import Any
 from rendezvous.infra.errors import ScenarioError
 
 _MISSING = object()
+SIMILAR = 0.75  # difflib ratio above which an unknown key is taken for a misspelling of a known one
 
 
 def _describe(value: Any) -> str:
@@ -59,6 +63,11 @@ class TableReader:
         if name in self.table:
             return self.table[name]
         if default is _MISSING:
+            # a misspelling of this key is the likelier mistake: name it before saying "missing"
+            unknown = [k for k in self.table if k not in self._used]
+            close = difflib.get_close_matches(name, unknown, n=1, cutoff=SIMILAR)
+            if close:
+                raise self.error(close[0], f"unknown key {close[0]!r} (did you mean {name!r}?)")
             raise self.error(name, "missing (required key)")
         return default
 
@@ -187,5 +196,8 @@ class TableReader:
     def finish(self) -> None:
         unknown = [k for k in self.table if k not in self._used]
         if unknown:
+            close = difflib.get_close_matches(unknown[0], sorted(self._used), n=1, cutoff=SIMILAR)
+            if close:
+                raise self.error(unknown[0], f"unknown key {unknown[0]!r} (did you mean {close[0]!r}?)")
             known = ", ".join(sorted(self._used)) or "none"
-            raise self.error(unknown[0], f"unknown key (known keys here: {known})")
+            raise self.error(unknown[0], f"unknown key {unknown[0]!r} (known keys here: {known})")

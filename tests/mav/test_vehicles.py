@@ -82,7 +82,10 @@ def test_tuples_are_accepted_by_the_writer(tmp_path):
     ('[[vehicles]]\nuav = 1\nconnection = "udpin:127.0.0.1:9"\nsystem_id = 1\n'
      '[[vehicles]]\nuav = 2\nconnection = "udpin:localhost:9"\nsystem_id = 1\n',
      "vehicles[1].system_id", "need different system ids"),
-    ('vehicle = []\n', "vehicles", "missing"),
+    ('vehicle = []\n', "vehicle", "unknown key 'vehicle' (did you mean 'vehicles'?)"),
+    ('name = "x"\n', "vehicles", "missing"),
+    ('[[vehicles]]\nuav = 1\nconection = "udpout:127.0.0.1:1"\nsystem_id = 1\n',
+     "vehicles[0].conection", "unknown key 'conection' (did you mean 'connection'?)"),
     ('[[vehicles]]\nuav = "one"\nconnection = "udpout:127.0.0.1:1"\nsystem_id = 1\n',
      "vehicles[0].uav", "expected an integer"),
 ])

@@ -112,6 +112,10 @@ def _dump(data: dict) -> str:
 
 BAD_CASES = {
     "missing key": (lambda d: d["zone"].pop("radius"), "zone.radius", "missing"),
+    "misspelt required key": (lambda d: d["zone"].__setitem__("radiuss", d["zone"].pop("radius")),
+                              "zone.radiuss", "unknown key 'radiuss' (did you mean 'radius'?)"),
+    "misspelt optional key": (lambda d: d["limits"].__setitem__("spead", [20.0, 40.0]), "limits.spead",
+                              "unknown key 'spead' (did you mean 'speed'?)"),
     "misspelt key": (lambda d: d["limits"].__setitem__("spead", [20.0, 40.0]), "limits.spead",
                      "unknown key"),
     "misspelt top-level key": (lambda d: d.__setitem__("rendezvous_tme", 80.0), "rendezvous_tme",
