@@ -8,12 +8,23 @@ HEARTBEAT (MAV_TYPE_GCS) once a second so that vehicles listening on UDP learn o
 `MissionClient` runs the protocol on one channel:
 - upload: MISSION_COUNT, then answers every MISSION_REQUEST_INT *and* the older MISSION_REQUEST
   (ArduPlane asks with that) with MISSION_ITEM_INT, in whatever order they come, repeated
-  requests included, until MISSION_ACK. MAV_MISSION_INVALID_SEQUENCE is not fatal (ArduPilot
-  reports an out-of-order item that way and goes on), nor is MAV_MISSION_OPERATION_CANCELLED (a
-  vehicle giving up an earlier transfer: if it gave up this one, the timeout says so); any other
-  error ACK fails the upload,
-  named by its MAV_MISSION_RESULT. A stale MAV_MISSION_ACCEPTED (before the last item went out)
-  is ignored.
+  requests included, until MISSION_ACK. An unanswered item is re-sent at most
+  `TransferTiming.item_resends` times in a row; then the client waits for the vehicle's own
+  re-request (a vehicle such as MAVSDK's MissionRawServer restarts its timer on every item it
+  receives, so endless re-sends of the item before the one it wants keep it from ever asking
+  again). With each re-send goes the next item, unasked: when the vehicle's request was the
+  message lost, it takes that item as its next one instead of waiting out its own timeout; a
+  vehicle that wants the earlier item ignores it (the protocol drops out-of-sequence items).
+  MAV_MISSION_INVALID_SEQUENCE is not fatal (ArduPilot reports an out-of-order item that way and
+  goes on). A vehicle that gives up the transfer (MISSION_ACK
+  MAV_MISSION_OPERATION_CANCELLED or MAV_MISSION_ERROR) or goes quiet after it started asking gets
+  the whole transfer again from MISSION_COUNT, within `TransferTiming.restart_budget` seconds and
+  `max_restarts` restarts (`TransferStats.restarts`); it keeps its old mission until a new one is
+  complete. When every item was asked for and sent but no MISSION_ACK comes (a lost ACK: MAVSDK's
+  server does not repeat it), `upload` returns with `TransferStats.unconfirmed` set: the
+  download that verifies it tells (`rendezvous.mav.gcs.upload.upload_verified`). Any other error
+  ACK is a refusal and fails the upload, named by its
+  MAV_MISSION_RESULT. A stale MAV_MISSION_ACCEPTED (before the last item went out) is ignored.
 - download: MISSION_REQUEST_LIST -> MISSION_COUNT, MISSION_REQUEST_INT for each item (accepts
   MISSION_ITEM_INT or MISSION_ITEM), MISSION_ACK at the end.
 - clear: MISSION_CLEAR_ALL -> MISSION_ACK; set current: MAV_CMD_DO_SET_MISSION_CURRENT, or the
@@ -32,7 +43,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
 from rendezvous.mav.dialect import (
@@ -44,6 +55,7 @@ from rendezvous.mav.dialect import (
     MAV_CMD_MISSION_START,
     MAV_CMD_REQUEST_MESSAGE,
     MAV_MISSION_ACCEPTED,
+    MAV_MISSION_ERROR,
     MAV_MISSION_INVALID_SEQUENCE,
     MAV_MISSION_OPERATION_CANCELLED,
     MAV_MODE_FLAG_SAFETY_ARMED,
@@ -77,11 +89,14 @@ from rendezvous.mav.wire import (
 )
 
 NOT_FATAL = (MAV_MISSION_INVALID_SEQUENCE, MAV_MISSION_OPERATION_CANCELLED)
+# error ACKs of a vehicle giving up a transfer rather than refusing the mission: start it again
+RESTARTABLE = (MAV_MISSION_OPERATION_CANCELLED, MAV_MISSION_ERROR)
 
 PROTOCOL_TYPES = frozenset({"MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ITEM", "MISSION_ITEM_INT",
                             "MISSION_COUNT", "MISSION_ACK", "COMMAND_ACK", "MISSION_ITEM_REACHED"})
 UPLOAD_REPLIES = frozenset({"MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"})
 GCS_HEARTBEAT_PERIOD = 1.0
+UNCONFIRMED = "unconfirmed"  # an upload whose every item was asked for and sent, without an ACK
 
 
 class Channel:
@@ -260,6 +275,9 @@ class TransferStats:
     resends: int = 0
     duplicates_ignored: int = 0
     cancelled: int = 0  # MAV_MISSION_OPERATION_CANCELLED received during an upload
+    restarts: int = 0  # uploads started again from MISSION_COUNT after the vehicle gave up
+    sent_ahead: int = 0  # items sent before their request, when a request seemed lost
+    unconfirmed: int = 0  # every item sent, no MISSION_ACK heard: only a download can tell
     seconds: float = 0.0
 
 
@@ -317,11 +335,50 @@ class MissionClient:
     # -- upload ----------------------------------------------------------------------------------
     def upload(self, items: list[MissionItem], mission_type: int = 0,
                progress: Callable[[int, int], None] | None = None) -> TransferStats:
-        """Upload `items` as the list of `mission_type`; returns when the vehicle has ACKed it."""
+        """Upload `items` as the list of `mission_type`; returns when the vehicle has ACKed it.
+
+        A transfer the vehicle abandons (an error MISSION_ACK that is not a refusal, or silence
+        after it started asking) is started again from MISSION_COUNT, within
+        `TransferTiming.restart_budget` seconds in all; `TransferStats.restarts` counts them. A
+        refusal (`MissionNack`) or a vehicle that never asks (`MissionTimeout`) ends it at once.
+        """
         items = [replace(it, seq=i, mission_type=mission_type) for i, it in enumerate(items)]
+        t_start = self.clock()
+        deadline = t_start + self.timing.restart_budget
+        before = replace(self.stats)
+        restarts = 0
+        last_why = ""
+        while True:
+            try:
+                why = self._upload_once(items, mission_type, progress, deadline, restarted=restarts > 0)
+            except MissionTimeout as exc:
+                if restarts == 0:
+                    raise
+                then = str(exc).removeprefix(f"{self.label}: ")
+                raise MissionTimeout(f"{self.label}: {last_why}; then {then}") from None
+            if why is UNCONFIRMED:
+                self.stats.unconfirmed += 1
+                why = None
+            if why is None:
+                self.stats.seconds = self.clock() - t_start
+                return TransferStats(**{f.name: getattr(self.stats, f.name) - getattr(before, f.name)
+                                        for f in fields(TransferStats) if f.name != "seconds"},
+                                     seconds=self.stats.seconds)
+            if self.clock() >= deadline or restarts >= self.timing.max_restarts:
+                raise self._silence(f"{why}; gave up after {restarts} restarts in "
+                                    f"{self.clock() - t_start:.1f} s", self.clock() - t_start)
+            restarts += 1
+            self.stats.restarts += 1
+            last_why = why
+
+    def _upload_once(self, items: list[MissionItem], mission_type: int,
+                     progress: Callable[[int, int], None] | None, deadline: float,
+                     restarted: bool = False) -> str | None:
+        """One transfer from MISSION_COUNT to MISSION_ACK: None when accepted, else why it must be
+        started again. Raises `MissionNack` on a refusal, `MissionTimeout` when no item is asked for
+        (within the item budget when `restarted`: the vehicle was answering a moment ago)."""
         n = len(items)
         sysid, compid = self._targets()
-        t_start = self.clock()
         self.ch.clear(UPLOAD_REPLIES)
         count_msg = self._ml.MAVLink_mission_count_message(sysid, compid, n, mission_type)
         self._send(count_msg)
@@ -331,28 +388,49 @@ class MissionClient:
         sent_n: dict[int, int] = {-1: 1}
         last_item = -1
         highest = -1
+        resent_in_a_row = 0
 
         def ours(m: Any) -> bool:
             return int(getattr(m, "mission_type", 0)) == mission_type
 
+        name = mission_type_name(mission_type)
         while True:
             started = highest >= 0
-            budget = self.timing.item_budget if started else self.timing.budget
-            rto = self._rto(self.timing.item_timeout if started else self.timing.timeout)
-            wait = min(last_sent + rto, last_activity + budget) - self.clock()
+            budget = self.timing.item_budget if started or restarted else self.timing.budget
+            # MISSION_COUNT is re-sent no faster than once per item timeout: a vehicle finishing an
+            # earlier transfer (after a restart) ignores it, and a flood would keep it from timing out
+            rto = (self._rto(self.timing.item_timeout) if started else
+                   self._rto(self.timing.timeout, floor=self.timing.item_timeout))
+            quiet = started and resent_in_a_row >= self.timing.item_resends
+            next_send = last_activity + budget if quiet else last_sent + rto
+            wait = min(next_send, last_activity + budget, max(deadline, now + 0.01)) - self.clock()
             msg = self.ch.recv(UPLOAD_REPLIES, wait, ours)
             now = self.clock()
             if msg is None:
-                if now - last_activity >= budget:
-                    what = (f"upload of the {mission_type_name(mission_type)} ({n} items)" +
-                            (f", stalled after item {highest}" if started else ", no MISSION_REQUEST"))
-                    raise self._silence(what, now - last_activity)
+                if now - last_activity >= budget or (started and now >= deadline):
+                    if not started:
+                        what = ("no MISSION_REQUEST after the restart" if restarted else
+                                f"upload of the {name} ({n} items), no MISSION_REQUEST")
+                        raise self._silence(what, now - last_activity)
+                    if highest == n - 1 and last_item == n - 1:
+                        return UNCONFIRMED  # every item went out; the ACK may be what was lost
+                    return (f"upload of the {name} ({n} items), stalled after item {highest}: no answer "
+                            f"for {now - last_activity:.1f} s")
+                if quiet:
+                    continue  # the vehicle's own re-request is due: re-sending would delay it
                 if now - last_sent >= rto:
                     self.stats.resends += 1
                     if last_item < 0:
                         self._send(count_msg)
                     else:
                         self._send(item_int_msg(items[last_item], sysid, compid, mission_type))
+                        resent_in_a_row += 1
+                        ahead = last_item + 1
+                        if ahead == highest + 1 and ahead < n:
+                            # the item the vehicle asks for next, in case its request was the one
+                            # lost: it takes it when it is its next, else ignores it
+                            self._send(item_int_msg(items[ahead], sysid, compid, mission_type))
+                            self.stats.sent_ahead += 1
                     sent_n[last_item] = sent_n.get(last_item, 0) + 1
                     sent_at[last_item] = now
                     last_sent = now
@@ -361,19 +439,24 @@ class MissionClient:
             if kind == "MISSION_ACK":
                 if msg.type == MAV_MISSION_ACCEPTED:
                     if n == 0 or highest == n - 1:
-                        self.stats.seconds = now - t_start
                         if progress is not None:
                             progress(n, n)
-                        return self.stats
+                        return None
                     continue  # stale
-                if msg.type in NOT_FATAL:
+                if msg.type == MAV_MISSION_INVALID_SEQUENCE:
+                    continue  # ArduPilot's word for an item out of order: it asks again
+                if msg.type in RESTARTABLE:
                     self.stats.cancelled += int(msg.type == MAV_MISSION_OPERATION_CANCELLED)
-                    continue
+                    if not started and msg.type == MAV_MISSION_OPERATION_CANCELLED:
+                        continue  # the end of an earlier transfer, not of this one
+                    return (f"upload of the {name} ({n} items): the vehicle gave up after item {highest} "
+                            f"({mission_result_name(int(msg.type))})")
                 raise self._nack("upload", mission_type, int(msg.type))
             seq = int(msg.seq)
             if not 0 <= seq < n:
                 continue
             last_activity = now
+            resent_in_a_row = 0
             if seq > highest:
                 prev = seq - 1
                 if sent_n.get(prev) == 1 and prev in sent_at:  # Karn: no sample from re-sent messages
@@ -561,8 +644,8 @@ class PymavlinkSession:
         return wait_heartbeat(self.channel, timeout, self.label)
 
     def upload(self, items: list[MissionItem], mission_type: int = 0,
-               progress: Callable[[int, int], None] | None = None) -> None:
-        self.client.upload(items, mission_type, progress)
+               progress: Callable[[int, int], None] | None = None) -> TransferStats:
+        return self.client.upload(items, mission_type, progress)
 
     def download(self, mission_type: int = 0,
                  progress: Callable[[int, int], None] | None = None) -> list[MissionItem]:

@@ -6,7 +6,8 @@ when the answer does not come, and the operation is given up after `retries` (5)
 `adaptive` on, the pymavlink client re-sends earlier than that, after twice the measured round
 trip (never below `min_timeout`), but it still gives up only after the specification's budget
 without any answer ((retries + 1) x the timeout), so a lossy but working link finishes quickly and
-a dead one fails in bounded time.
+a dead one fails in bounded time. An upload the vehicle abandons halfway is started again
+(`restart_budget`, `max_restarts`); the pymavlink client does this itself.
 """
 
 from __future__ import annotations
@@ -64,6 +65,9 @@ class TransferTiming:
     retries: int = 5
     adaptive: bool = True
     min_timeout: float = 0.02  # s, the shortest adaptive re-send interval
+    item_resends: int = 4  # re-sends of one unanswered item in a row before waiting for the vehicle
+    restart_budget: float = 20.0  # s for an upload in all, restarts included
+    max_restarts: int = 10  # restarts of an upload the vehicle gave up
 
     @property
     def budget(self) -> float:

@@ -65,6 +65,7 @@ class VehicleReport:
     items: int = 0
     fence_items: int = 0
     attempts: int = 0
+    restarts: int = 0  # transfers the vehicle gave up and the client started again
     connect_s: float = 0.0
     upload_s: float = 0.0
     verify_s: float = 0.0
@@ -127,8 +128,11 @@ def upload_verified(session: Any, items: list[MissionItem], mission_type: int, a
         try:
             report.stage = "upload" if mission_type == MISSION_TYPE_MISSION else "fence"
             t0 = time.monotonic()
-            session.upload(items, mission_type, progress=show)
+            stats = session.upload(items, mission_type, progress=show)
             t1 = time.monotonic()
+            report.restarts += int(getattr(stats, "restarts", 0) or 0)
+            for key in ("resends", "sent_ahead", "cancelled"):
+                report.extra[key] = report.extra.get(key, 0) + int(getattr(stats, key, 0) or 0)
             report.upload_s += t1 - t0
             report.stage = "verify"
             got = session.download(mission_type, progress=lambda d, t: show(d, t, "verify"))

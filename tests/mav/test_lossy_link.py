@@ -73,8 +73,11 @@ def test_link_cut_during_upload_fails_in_bounded_time_and_the_old_mission_stays(
                 with pytest.raises(MissionTimeout) as exc:
                     s.upload(mission(40, shift=3), progress=cut)
                 waited = time.monotonic() - cut_at[0]
-                budget = s.client.timing.item_budget  # 6 x 250 ms
+                # 6 x 250 ms of silence, then one restart from MISSION_COUNT given as long to be asked
+                budget = 2 * s.client.timing.item_budget
                 assert waited <= budget + 0.5, waited
+                assert "then system 1" not in str(exc.value)
+                assert "no MISSION_REQUEST after the restart" in str(exc.value)
                 assert "system 1" in str(exc.value) and "stalled after item 10" in str(exc.value)
                 assert "no answer for" in str(exc.value)
                 assert ep.missions.items() == old  # partial upload discarded
