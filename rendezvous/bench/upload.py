@@ -25,10 +25,12 @@ from rendezvous.mav.gcs.compare import compare_missions
 from rendezvous.mav.gcs.upload import Missions, UploadJob, upload_all
 from rendezvous.mav.gcs.vehicles import Vehicle
 from rendezvous.mav.links import parse_link
+from rendezvous.testing.mavsdk_vehicles import MavsdkVehicles
 from rendezvous.testing.relay import LossyRelay
 from rendezvous.testing.standalone import StandaloneFleet
 
 TARGETS = {"loopback": 2.0, "lossy": 10.0}
+MAVSDK_TARGETS = {"loopback": 2.0, "lossy": 15.0}  # MissionRawServer vehicles (0.5 s re-requests)
 
 
 def _plan(plan_path: Path | None, scenario_path: Path) -> tuple[Any, str]:
@@ -43,6 +45,37 @@ def _plan(plan_path: Path | None, scenario_path: Path) -> tuple[Any, str]:
 
     scenario = load_scenario(scenario_path)
     return guess_plan(scenario, assign(scenario)), f"Dubins guess plan of {scenario_path}"
+
+
+def one_run_mavsdk_vehicles(missions: dict[int, list[Any]], autopilot: str, backend: str, loss: float,
+                            seed: int) -> dict:
+    """The same run against MAVSDK's MissionRawServer vehicles (verified by download only)."""
+    ids = list(missions)
+    with MavsdkVehicles.create(ids, loss=loss, duplicate=0.05 if loss else 0.0, reorder=0.1 if loss else 0.0,
+                               seed=seed) as fleet:
+        jobs = []
+        for uav, conn in zip(ids, fleet.connections, strict=True):
+            v = Vehicle(uav=uav, connection=conn, link=parse_link(conn), system_id=uav)
+            jobs.append(UploadJob(vehicle=v, build=lambda ap, items=missions[uav]: Missions(mission=items)))
+        t0 = time.perf_counter()
+        reports = upload_all(jobs, backend=backend, autopilot=autopilot, discovery_timeout=10.0)
+        wall = time.perf_counter() - t0
+        relays = list(fleet.relays)
+        dropped = sum(r.to_vehicle.dropped + r.to_ground.dropped for r in relays)
+        forwarded = sum(r.to_vehicle.forwarded + r.to_ground.forwarded for r in relays)
+    return _summary(reports, wall, all(r.verified for r in reports), dropped, forwarded)
+
+
+def _summary(reports: list[Any], wall: float, held_ok: bool, dropped: int, forwarded: int) -> dict:
+    return {"wall_s": wall, "ok": all(r.ok for r in reports) and held_ok,
+            "errors": [r.error for r in reports if not r.ok],
+            "transfer_s": max(r.upload_s + r.verify_s for r in reports),
+            "connect_s": max(r.connect_s for r in reports),
+            "attempts": sum(r.attempts for r in reports),
+            "restarts": sum(r.restarts for r in reports),
+            "vehicles": [{"uav": r.uav, "connect_s": r.connect_s, "upload_s": r.upload_s,
+                          "verify_s": r.verify_s, "restarts": r.restarts, "ok": r.ok} for r in reports],
+            "relay_dropped": dropped, "relay_forwarded": forwarded}
 
 
 def one_run(missions: dict[int, list[Any]], autopilot: str, backend: str, loss: float, seed: int) -> dict:
@@ -70,15 +103,8 @@ def one_run(missions: dict[int, list[Any]], autopilot: str, backend: str, loss: 
         for r in relays:
             r.stop()
         fleet.stop()
-    return {"wall_s": wall, "ok": all(r.ok for r in reports) and held_ok,
-            "errors": [r.error for r in reports if not r.ok],
-            "transfer_s": max(r.upload_s + r.verify_s for r in reports),
-            "connect_s": max(r.connect_s for r in reports),
-            "attempts": sum(r.attempts for r in reports),
-            "vehicles": [{"uav": r.uav, "connect_s": r.connect_s, "upload_s": r.upload_s,
-                          "verify_s": r.verify_s, "ok": r.ok} for r in reports],
-            "relay_dropped": sum(r.to_vehicle.dropped + r.to_ground.dropped for r in relays),
-            "relay_forwarded": sum(r.to_vehicle.forwarded + r.to_ground.forwarded for r in relays)}
+    return _summary(reports, wall, held_ok, sum(r.to_vehicle.dropped + r.to_ground.dropped for r in relays),
+                    sum(r.to_vehicle.forwarded + r.to_ground.forwarded for r in relays))
 
 
 def _plot(rows: list[dict], path: Path) -> None:
@@ -108,7 +134,7 @@ def _plot(rows: list[dict], path: Path) -> None:
 
 
 def run(plan_path: Path | None, scenario_path: Path, autopilot: str, loss: float, repeats: int,
-        backends: list[str], out: Path | None) -> int:
+        backends: list[str], out: Path | None, vehicle_side: str = "ours") -> int:
     from rendezvous.mav.missions.build import build_mission
 
     plan, described = _plan(plan_path, scenario_path)
@@ -116,17 +142,20 @@ def run(plan_path: Path | None, scenario_path: Path, autopilot: str, loss: float
     counts = [len(m) for m in missions.values()]
     print(f"plan: {described}; {len(missions)} UAVs, {autopilot} missions of {min(counts)}-{max(counts)} "
           f"items ({sum(counts)} in all)")
-    print(f"{'backend':>9} {'condition':>13} {'best':>7} {'median':>7} {'transfer':>8} {'discovery':>9} "
-          f"{'target':>7}  result")
+    side = "MAVSDK MissionRawServer vehicles" if vehicle_side == "mavsdk" else "our vehicle endpoints"
+    print(f"vehicles: {side}")
+    print(f"{'backend':>9} {'condition':>13} {'best':>7} {'median':>7} {'worst':>7} {'transfer':>8} "
+          f"{'discovery':>9} {'restarts':>8} {'target':>7}  result")
     rows = []
     failures = 0
     for backend in backends:
         for condition, p in (("loopback", 0.0), ("lossy", loss)):
-            runs = [one_run(missions, autopilot, backend, p, seed) for seed in range(repeats)]
+            runner = one_run_mavsdk_vehicles if vehicle_side == "mavsdk" else one_run
+            runs = [runner(missions, autopilot, backend, p, seed) for seed in range(repeats)]
             good = [r for r in runs if r["ok"]]
             walls = [r["wall_s"] for r in runs]
             best = min(runs, key=lambda r: (not r["ok"], r["wall_s"]))
-            target = TARGETS[condition]
+            target = (MAVSDK_TARGETS if vehicle_side == "mavsdk" else TARGETS)[condition]
             passed = len(good) == len(runs) and best["wall_s"] < target
             counts_for_target = backend == "pymavlink"  # the targets are the upload client's
             failures += counts_for_target and not passed
@@ -139,9 +168,10 @@ def run(plan_path: Path | None, scenario_path: Path, autopilot: str, loss: float
             verdict = f"{'PASS' if passed else 'FAIL'} ({len(good)}/{len(runs)} runs verified)"
             if not counts_for_target:
                 verdict = f"info ({len(good)}/{len(runs)} runs verified; MAVSDK's own retries)"
+            restarts = sum(r["restarts"] for r in runs)
             print(f"{backend:>9} {label:>13} {best['wall_s']:6.2f}s {row['median_s']:6.2f}s "
-                  f"{best['transfer_s']:7.2f}s {best['connect_s']:8.2f}s {target:6.1f}s  "
-                  f"{verdict}{' ' + errors if errors else ''}")
+                  f"{max(walls):6.2f}s {best['transfer_s']:7.2f}s {best['connect_s']:8.2f}s {restarts:>8} "
+                  f"{target:6.1f}s  {verdict}{' ' + errors if errors else ''}")
     print(f"times: wall time of discovery + upload + download + compare for all {len(missions)} vehicles in "
           f"parallel, best of {repeats}; lossy: {loss:.0%} dropped each way, 5 % duplicated, 10 % reordered "
           "(2-30 ms); 2 cores shared with other work, so treat them as upper bounds")
@@ -149,7 +179,7 @@ def run(plan_path: Path | None, scenario_path: Path, autopilot: str, loss: float
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         write_json(out / "bench_upload.json", {"plan": described, "autopilot": autopilot, "items": counts,
-                                                "rows": rows})
+                                                "vehicle_side": vehicle_side, "rows": rows})
         _plot(rows, out / "bench_upload.png")
         print(f"wrote {out / 'bench_upload.json'} and {out / 'bench_upload.png'}")
     return 0 if failures == 0 else 1

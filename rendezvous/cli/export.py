@@ -5,7 +5,10 @@
                       [--max-error M] [--max-time-error S] [--no-plot]
 
 Bad input (another format or version, a plan not converged without --force, origin missing, a
-trajectory breaking the limits) is one line on stderr, exit status 2, and nothing written.
+trajectory breaking the limits) is one line on stderr, exit status 2, and nothing written. The
+output folder is checked before any work (a file, a path under a file, no permission: one line,
+exit 2); a full disk while writing is one line too and leaves the folder as it was. The folder
+ends up holding exactly the plan's missions (see `rendezvous.workflows.export.write_missions`).
 """
 
 from __future__ import annotations
@@ -15,13 +18,15 @@ from pathlib import Path
 from typing import Any
 
 from rendezvous.cli.args import positive
+from rendezvous.mav.dialect import AUTOPILOTS
+from rendezvous.mav.missions.formats import FORMAT_REGISTRY
 
 
 def register(sub: Any, bench: Any) -> None:
     p = sub.add_parser("export", help="write each UAV's timed mission (QGC .plan, QGC WPL 110, JSON)")
     p.add_argument("plan", type=Path, metavar="DIR/plan.json", help="a plan.json (or its folder)")
-    p.add_argument("--format", choices=("qgc", "wpl", "json"), default="qgc")
-    p.add_argument("--autopilot", choices=("ardupilot", "px4", "generic"), default="ardupilot")
+    p.add_argument("--format", choices=tuple(FORMAT_REGISTRY), default="qgc")
+    p.add_argument("--autopilot", choices=AUTOPILOTS, default="ardupilot")
     p.add_argument("--out", type=Path, required=True, metavar="DIR2")
     p.add_argument("--force", action="store_true", help="export a plan that is not converged")
     p.add_argument("--altitude", choices=("relative", "amsl"), default="relative",
@@ -56,10 +61,12 @@ def summary_table(plan: Any, missions: dict[int, Any], names: dict[int, str]) ->
 
 def cmd_export(args: argparse.Namespace) -> int:
     from rendezvous.infra.errors import PlanError
+    from rendezvous.infra.output import check_output_dir
     from rendezvous.mav.missions.build import MissionOptions, build_missions
-    from rendezvous.mav.missions.formats import FORMATS
+    from rendezvous.mav.missions.formats import FORMATS, mission_format
     from rendezvous.workflows.export import load_exportable_plan, write_missions
 
+    check_output_dir(args.out, "export folder")  # before any work
     path = args.plan / "plan.json" if args.plan.is_dir() else args.plan
     plan = load_exportable_plan(path, args.force)
     options = MissionOptions(autopilot=args.autopilot, altitude=args.altitude,
@@ -68,11 +75,14 @@ def cmd_export(args: argparse.Namespace) -> int:
         missions = build_missions(plan, options)
     except ValueError as exc:
         raise PlanError(path, "uavs", str(exc)) from None
+    notes: list[str] = []
     files = write_missions(plan, missions, args.out, args.format, fence=args.fence,
-                           fence_zone=args.fence_zone, plot=not args.no_plot)
+                           fence_zone=args.fence_zone, plot=not args.no_plot, notes=notes)
+    for line in notes:
+        print(line)
     if not plan.converged:
         print(f"note: exported a plan that is not converged (status {plan.status!r}, --force)")
-    if (args.fence or args.fence_zone) and args.format == "wpl":
+    if (args.fence or args.fence_zone) and not mission_format(args.format).has_fence:
         print("note: QGC WPL 110 has no geofence; --fence applies to .plan and .mission.json only")
     names = {tr.id: f"uav{tr.id}{FORMATS[args.format]}" for tr in plan.trajectories}
     print(summary_table(plan, missions, names))

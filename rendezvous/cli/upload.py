@@ -85,6 +85,8 @@ def register(sub: Any, bench: Any) -> None:
     b.add_argument("--repeats", type=int, default=3)
     b.add_argument("--backends", nargs="+", choices=("pymavlink", "mavsdk"), default=["pymavlink"])
     b.add_argument("--out", type=Path, default=None, metavar="DIR")
+    b.add_argument("--vehicle-side", choices=("ours", "mavsdk"), default="ours",
+                   help="the vehicles: our endpoints (default) or MAVSDK's MissionRawServer (target 15 s)")
     b.set_defaults(func=cmd_bench_upload)
 
 
@@ -265,4 +267,4 @@ def cmd_bench_upload(args: argparse.Namespace) -> int:
     from rendezvous.bench.upload import run
 
     return run(plan_path=args.plan, scenario_path=args.scenario, autopilot=args.autopilot, loss=args.loss,
-               repeats=args.repeats, backends=args.backends, out=args.out)
+               repeats=args.repeats, backends=args.backends, out=args.out, vehicle_side=args.vehicle_side)

@@ -1,10 +1,11 @@
 """A strict reader over one TOML table: typed getters that name the file and dotted key on error.
 
-Every section loader in `rendezvous.planner.scenario` walks its table with a `TableReader`; `finish()` rejects
-keys that no getter asked for, so a misspelt key never passes silently. A misspelt key is named
-as unknown with the closest known key ("unknown key 'radiuss' (did you mean 'radius'?)"), also
-when the key it stands for is required: the unknown key is reported before the missing one. New sections are added by
-writing one more small function that uses these getters.
+Every section loader in `rendezvous.planner.scenario` (and the vehicles file) walks its table with
+a `TableReader`; `finish()` rejects keys that no getter asked for, so a misspelt key never passes
+silently. A misspelt key is named as unknown with the closest known key ("unknown key 'radiuss'
+(did you mean 'radius'?)"), also when the key it stands for is required: the unknown key is
+reported before the missing one. New sections are added by writing one more small function that
+uses these getters.
 """
 
 from __future__ import annotations

@@ -1,8 +1,11 @@
 """Exporting a plan: check it, build each UAV's timed mission and write one file per UAV (with an
-optional picture) into a folder, all or nothing."""
+optional picture) into a folder, all or nothing, with a manifest of what was written
+(`.rendezvous-export.json`) so that a later export removes only its own stale files."""
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import shutil
 import uuid
@@ -11,7 +14,13 @@ from pathlib import Path
 from typing import Any
 
 from rendezvous.infra.errors import PlanError
-from rendezvous.mav.missions.formats import FORMATS, MissionFile, mission_file_text
+from rendezvous.infra.output import OutputError, check_output_dir
+from rendezvous.mav.missions.formats import (
+    MISSION_SUFFIXES,
+    MissionFile,
+    mission_file_text,
+    mission_format,
+)
 
 
 def load_exportable_plan(path: str | Path, force: bool = False) -> Any:
@@ -52,14 +61,16 @@ def export_plan(plan: Any, out_dir: str | Path, fmt: str = "qgc", autopilot: str
     cross-track error allowed to drop nodes (None: every node); options: a `MissionOptions` for the
     other knobs; plot: also write `missions.png`; source: the plan's file name for messages. The
     plan must be converged unless `force` and within its limits (`PlanError` otherwise). Files are
-    written into a temporary folder and moved into place, so a failure leaves no partial set.
+    written into a temporary folder and moved into place, so a failure leaves no partial set;
+    the folder is checked first (`OutputError`), and ends up holding exactly this plan's missions
+    (see `write_missions`).
     """
     from dataclasses import replace
 
     from rendezvous.mav.missions.build import MissionOptions, build_missions
 
-    if fmt not in FORMATS:
-        raise ValueError(f"unknown format {fmt!r}; expected one of {tuple(FORMATS)}")
+    mission_format(fmt)  # ValueError naming the formats
+    check_output_dir(out_dir, "export folder")
     check_exportable(plan, force, source)
     opts = replace(options or MissionOptions(), autopilot=autopilot, altitude=altitude,
                    max_error=max_error)
@@ -67,40 +78,100 @@ def export_plan(plan: Any, out_dir: str | Path, fmt: str = "qgc", autopilot: str
     return write_missions(plan, missions, out_dir, fmt, fence=fence, fence_zone=fence_zone, plot=plot)
 
 
+MANIFEST = ".rendezvous-export.json"  # what the last export wrote into its folder
+MANIFEST_FORMAT = "rendezvous.export/1"
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def read_manifest(folder: str | Path) -> dict[str, str]:
+    """File name -> SHA-256 of the files the last export into `folder` wrote (empty: none known)."""
+    try:
+        data = json.loads((Path(folder) / MANIFEST).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    files = data.get("files") if isinstance(data, dict) and data.get("format") == MANIFEST_FORMAT else None
+    if not isinstance(files, dict):
+        return {}
+    return {str(k): str(v) for k, v in files.items() if isinstance(k, str) and "/" not in k and k != MANIFEST}
+
+
 def write_missions(plan: Any, missions: dict[int, Any], out_dir: str | Path, fmt: str, *,
-                   fence: bool = False, fence_zone: bool = False, plot: bool = False) -> list[Path]:
-    """Write already built missions (UAV id -> `TimedMission`) of `plan`, as `export_plan` does."""
+                   fence: bool = False, fence_zone: bool = False, plot: bool = False,
+                   notes: list[str] | None = None) -> list[Path]:
+    """Write already built missions (UAV id -> `TimedMission`) of `plan`, as `export_plan` does.
+
+    The folder ends up holding exactly this plan's missions: files an earlier export wrote (listed
+    in its manifest, `MANIFEST`) that this one does not write are removed if they are unchanged;
+    any other file is left alone, and `notes` gets a line for each one that looks like a mission
+    file, and for each earlier mission the user changed. Errors writing are `OutputError`.
+    """
     from rendezvous.mav.missions.fence import fence_items
 
+    writer = mission_format(fmt)
+    out = check_output_dir(out_dir, "export folder")
     fence_list = fence_items(plan.scenario, fence_zone) if (fence or fence_zone) else []
-    out = Path(out_dir)
     parent = out if out.is_dir() else out.parent
-    parent.mkdir(parents=True, exist_ok=True)
     tmp = parent / f".export-{os.getpid()}-{uuid.uuid4().hex[:8]}"
-    tmp.mkdir()  # mode from the umask, unlike mkdtemp's 0700
-    names = []
+    names: list[str] = []
     try:
-        for uav, tm in missions.items():
-            mf = MissionFile(items=tm.items, home=tm.home, autopilot=tm.autopilot, fence=fence_list,
-                             planned=[asdict(w) for w in tm.planned],
-                             metadata={**tm.metadata(), "scenario": plan.scenario.name,
-                                       "status": plan.status})
-            name = f"uav{uav}{FORMATS[fmt]}"
-            (tmp / name).write_text(mission_file_text(mf, fmt, plan.scenario.final.speed),
-                                    encoding="utf-8")
-            names.append(name)
-        if plot:
-            from rendezvous.plots.mission import plot_missions
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+            tmp.mkdir()  # mode from the umask, unlike mkdtemp's 0700
+            for uav, tm in missions.items():
+                mf = MissionFile(items=tm.items, home=tm.home, autopilot=tm.autopilot, fence=fence_list,
+                                 planned=[asdict(w) for w in tm.planned],
+                                 metadata={**tm.metadata(), "scenario": plan.scenario.name,
+                                           "status": plan.status})
+                name = f"uav{uav}{writer.suffix}"
+                (tmp / name).write_text(mission_file_text(mf, fmt, plan.scenario.final.speed),
+                                        encoding="utf-8")
+                names.append(name)
+            if plot:
+                from rendezvous.plots.mission import plot_missions
 
-            plot_missions(plan, missions, tmp / "missions.png")
-            names.append("missions.png")
-        if not out.exists():
-            os.replace(tmp, out)
-        else:
-            for name in names:
-                os.replace(tmp / name, out / name)
-            tmp.rmdir()
+                plot_missions(plan, missions, tmp / "missions.png")
+                names.append("missions.png")
+            written = {n: _digest(tmp / n) for n in names}
+            (tmp / MANIFEST).write_text(json.dumps({"format": MANIFEST_FORMAT, "files": written},
+                                                   indent=1) + "\n", encoding="utf-8")
+            if not out.exists():
+                os.replace(tmp, out)
+            else:
+                earlier = read_manifest(out)
+                for name in names:
+                    os.replace(tmp / name, out / name)
+                os.replace(tmp / MANIFEST, out / MANIFEST)
+                tmp.rmdir()
+                _remove_stale(out, earlier, set(names), notes)
+        except OSError as exc:
+            raise OutputError(out, None, f"cannot write the missions: {exc.strerror or exc}") from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return [out / n for n in names]
+
+
+def _remove_stale(out: Path, earlier: dict[str, str], now: set[str], notes: list[str] | None) -> None:
+    """Remove what an earlier export wrote and this one did not, if unchanged; note the rest."""
+    said: list[str] = []
+    for name, digest in sorted(earlier.items()):
+        path = out / name
+        if name in now or not path.is_file():
+            continue
+        if _digest(path) == digest:
+            path.unlink()
+        else:
+            said.append(f"note: {path} was written by an earlier export and changed since: left as is")
+    suffixes = MISSION_SUFFIXES
+    for path in sorted(out.iterdir()):
+        name = path.name
+        if name in now or name in earlier or not path.is_file():
+            continue
+        if name.startswith("uav") and name.endswith(suffixes):
+            said.append(f"note: {path} is not a mission of this plan and was not written by export: "
+                        "left as is")
+    if notes is not None:
+        notes.extend(said)

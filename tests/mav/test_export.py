@@ -6,8 +6,10 @@ trip all three formats; the `export` verb refuses bad plans with exit 2 and writ
 from __future__ import annotations
 
 import json
+import os
 import re
 import socket
+import stat
 import threading
 from contextlib import contextmanager
 from pathlib import Path
@@ -36,7 +38,8 @@ from rendezvous.planner.plan_io import plan_to_json, save_plan
 from rendezvous.planner.scenario import load_scenario
 
 from rendezvous.infra.errors import PlanError
-from rendezvous.workflows.export import export_plan
+from rendezvous.infra.output import OutputError
+from rendezvous.workflows.export import MANIFEST, export_plan, write_missions
 from tests.conftest import free_port
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
@@ -275,7 +278,7 @@ def test_cli_export(plan, tmp_path, run_cli):
                                 "--force", "--fence", "--max-error", "10")
     assert code == 0, err
     names = sorted(p.name for p in out.iterdir())
-    assert names == sorted([f"uav{i}.plan" for i in range(1, 8)] + ["missions.png"])
+    assert names == sorted([f"uav{i}.plan" for i in range(1, 8)] + ["missions.png", MANIFEST])
     assert "not converged" in stdout and "wrote 8 files" in stdout
     d = json.loads((out / "uav1.plan").read_text())
     assert d["mission"]["firmwareType"] == 12 and len(d["geoFence"]["circles"]) == 6
@@ -328,13 +331,13 @@ def test_failure_while_writing_leaves_no_partial_set(plan, tmp_path, monkeypatch
 
     monkeypatch.setattr(rendezvous.workflows.export, "mission_file_text", failing)
     out = tmp_path / "out"
-    with pytest.raises(OSError):
+    with pytest.raises(OutputError, match="cannot write the missions: No space left on device"):
         export_plan(plan, out, "qgc", force=True)
     assert not out.exists() and list(tmp_path.iterdir()) == []
     out.mkdir()
     (out / "uav1.plan").write_text("old")
     calls.clear()
-    with pytest.raises(OSError):
+    with pytest.raises(OutputError, match=str(out)):
         export_plan(plan, out, "qgc", force=True)
     assert [p.name for p in out.iterdir()] == ["uav1.plan"] and (out / "uav1.plan").read_text() == "old"
 
@@ -453,3 +456,78 @@ def test_readers_accept_a_byte_order_mark(plan, tmp_path):
         plain = read_mission_file(path, autopilot="px4")
         path.write_bytes(b"\xef\xbb\xbf" + path.read_bytes())
         assert read_mission_file(path, autopilot="px4").items == plain.items == missions[1].items
+
+
+# ------------------------------------------------------------------------------------------------
+# files people can rely on
+
+
+def test_export_folder_holds_exactly_the_plans_missions_and_never_loses_a_users_file(plan, tmp_path):
+    out = tmp_path / "out"
+    missions = build_missions(plan, MissionOptions())
+    write_missions(plan, missions, out, "qgc")  # an older export of all 7 UAVs
+    (out / "uav6.plan").write_text((out / "uav6.plan").read_text() + " ")  # the user edited it
+    (out / "uav9.plan").write_text("the user's own")
+    (out / "notes.txt").write_text("mine")
+    notes: list[str] = []
+    smaller = {k: v for k, v in missions.items() if k <= 5}
+    files = write_missions(plan, smaller, out, "qgc", notes=notes)
+    assert sorted(p.name for p in files) == [f"uav{k}.plan" for k in range(1, 6)]
+    names = sorted(p.name for p in out.iterdir())
+    assert names == sorted([f"uav{k}.plan" for k in range(1, 7)] + ["uav9.plan", "notes.txt", MANIFEST])
+    assert not (out / "uav7.plan").exists()  # ours, unchanged: removed
+    assert (out / "uav9.plan").read_text() == "the user's own" and (out / "notes.txt").read_text() == "mine"
+    assert any("uav6.plan" in n and "changed since" in n for n in notes)
+    assert any("uav9.plan" in n and "not written by export" in n for n in notes)
+    manifest = json.loads((out / MANIFEST).read_text())
+    assert sorted(manifest["files"]) == [f"uav{k}.plan" for k in range(1, 6)]
+    # a format change replaces the earlier export's files of the other format
+    write_missions(plan, smaller, out, "wpl")
+    assert not any((out / f"uav{k}.plan").exists() for k in range(1, 6))
+    assert all((out / f"uav{k}.waypoints").exists() for k in range(1, 6))
+
+
+def test_output_files_are_readable_like_any_other_file(plan, tmp_path):
+    from rendezvous.infra.output import write_json, write_text_atomic
+
+    old = os.umask(0o022)
+    try:
+        out, files, _ = export(plan, tmp_path, "json", "px4")
+        write_json(tmp_path / "x.json", {"a": 1})
+        write_text_atomic(tmp_path / "key.txt", "secret", secret=True)
+    finally:
+        os.umask(old)
+    for path in [*files, out / MANIFEST, tmp_path / "x.json"]:
+        assert stat.S_IMODE(path.stat().st_mode) == 0o644, path
+    assert stat.S_IMODE((tmp_path / "key.txt").stat().st_mode) == 0o600
+
+
+def test_export_checks_its_output_folder_before_any_work(plan, tmp_path, run_cli, monkeypatch):
+    src = write_plan(tmp_path / "run" / "plan.json", plan)
+    a_file = tmp_path / "a-file"
+    a_file.write_text("keep me")
+    cases = [(a_file, "is a file, not a folder"), (a_file / "sub", "is a file, not a folder")]
+    for out, message in cases:
+        code, stdout, err = run_cli("export", src, "--out", out, "--force")
+        assert code == 2 and message in err and str(out) in err, err
+        assert err.count("\n") == 1 and "Traceback" not in err and stdout == ""
+    assert a_file.read_text() == "keep me"
+    if os.geteuid() != 0:  # root may write anywhere
+        locked = tmp_path / "locked"
+        locked.mkdir(mode=0o500)
+        code, _, err = run_cli("export", src, "--out", locked / "out", "--force")
+        assert code == 2 and "permission denied" in err
+    # disk full while writing: one line, and the earlier result is intact
+    good = tmp_path / "good"
+    assert run_cli("export", src, "--out", good, "--force", "--no-plot")[0] == 0
+    before = {p.name: p.read_bytes() for p in good.iterdir()}
+
+    def full(*args, **kw):
+        raise OSError(28, "No space left on device")
+
+    import rendezvous.workflows.export
+
+    monkeypatch.setattr(rendezvous.workflows.export, "mission_file_text", full)
+    code, _, err = run_cli("export", src, "--out", good, "--format", "wpl", "--force", "--no-plot")
+    assert code == 2 and "No space left on device" in err and str(good) in err and err.count("\n") == 1
+    assert {p.name: p.read_bytes() for p in good.iterdir()} == before

@@ -5,6 +5,7 @@ its previous mission."""
 
 from __future__ import annotations
 
+import threading
 import time
 
 import pytest
@@ -117,3 +118,76 @@ def test_total_loss_fails_every_vehicle_with_a_clear_error_within_the_budget():
         finally:
             for r in relays:
                 r.stop()
+
+
+# ------------------------------------------------------------------------------------------------
+# vehicles that give up a transfer: the client starts it again
+
+
+def test_vehicle_giving_up_mid_transfer_gets_the_transfer_again_and_keeps_its_old_mission():
+    """Our vehicle cancels a transfer whose requests go unanswered for 6 x 250 ms; the link is cut
+    for 2 s at item 10, so it does (its cancel is lost too). The client starts the whole transfer
+    again when the link is back, reports the restart, and the vehicle held its old mission all along."""
+    with StandaloneFleet.create(1, max_seconds=60) as fleet:
+        ep = fleet.endpoint(1)
+        with LossyRelay(("127.0.0.1", ep.port), max_seconds=60) as relay:
+            link = MavlinkLink(parse_link(relay.connection)).open()
+            try:
+                s = PymavlinkSession(link, 1)
+                s.connect(5)
+                old, new = mission(20), mission(40, shift=7)
+                s.upload(old)
+                held_during_cut = []
+
+                def restore() -> None:
+                    time.sleep(2.0)
+                    held_during_cut.append(ep.missions.items())
+                    relay.loss = 0.0
+
+                def cut(done, total):
+                    if done == 10 and relay.loss == 0.0 and not held_during_cut:
+                        relay.loss = 1.0
+                        threading.Thread(target=restore, daemon=True).start()
+
+                stats = s.upload(new, progress=cut)
+                assert stats.restarts >= 1
+                assert held_during_cut == [old]
+                assert ep.missions.stats.uploads_failed >= 1  # the vehicle gave the first one up
+                assert compare_missions(new, ep.missions.items()) == []
+                assert compare_missions(new, s.download()) == []
+            finally:
+                link.close()
+
+
+def _mavsdk_run(n_vehicles: int, items: int, loss: float, seed: int) -> tuple[float, list]:
+    from rendezvous.testing.mavsdk_vehicles import MavsdkVehicles
+
+    ids = list(range(1, n_vehicles + 1))
+    missions = {u: mission(items, shift=u) for u in ids}
+    with MavsdkVehicles.create(ids, loss=loss, seed=seed) as fleet:
+        jobs = [UploadJob(vehicle_on(u, c), lambda ap, m=missions[u]: Missions(mission=m))
+                for u, c in zip(ids, fleet.connections, strict=True)]
+        t0 = time.monotonic()
+        reports = upload_all(jobs, autopilot="generic", discovery_timeout=10)
+        wall = time.monotonic() - t0
+        dropped = sum(r.to_vehicle.dropped + r.to_ground.dropped for r in fleet.relays)
+    assert dropped > 0
+    return wall, reports
+
+
+def test_mavsdk_mission_raw_server_vehicles_behind_a_lossy_link_all_verify():
+    """MAVSDK's vehicle side (an independent implementation) gives a transfer up where ours would
+    not; 20 % of the datagrams dropped each way: every upload completes and verifies by download."""
+    wall, reports = _mavsdk_run(3, 50, 0.2, seed=5)
+    assert [r.error for r in reports if not r.ok] == []
+    assert all(r.verified for r in reports)
+    assert wall < 30  # a bound against hanging, not a performance target (see `bench upload`)
+
+
+@pytest.mark.slow
+def test_seven_mavsdk_vehicles_at_20_percent_loss_verify_within_15_s():
+    """The paper's 7 vehicles, missions of the paper V size (126 items), 20 % loss each way."""
+    wall, reports = _mavsdk_run(7, 126, 0.2, seed=1)
+    assert [r.error for r in reports if not r.ok] == []
+    assert all(r.verified for r in reports)
+    assert wall < 15.0, (wall, [(r.uav, r.restarts, r.upload_s) for r in reports])
