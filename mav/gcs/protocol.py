@@ -26,7 +26,8 @@ HEARTBEAT (MAV_TYPE_GCS) once a second so that vehicles listening on UDP learn o
   ACK is a refusal and fails the upload, named by its
   MAV_MISSION_RESULT. A stale MAV_MISSION_ACCEPTED (before the last item went out) is ignored.
 - download: MISSION_REQUEST_LIST -> MISSION_COUNT, MISSION_REQUEST_INT for each item (accepts
-  MISSION_ITEM_INT or MISSION_ITEM), MISSION_ACK at the end.
+  MISSION_ITEM_INT or MISSION_ITEM), MISSION_ACK at the end; a download the vehicle stops
+  answering halfway (MAVSDK's server abandons one on a reordered request) is started again.
 - clear: MISSION_CLEAR_ALL -> MISSION_ACK; set current: MAV_CMD_DO_SET_MISSION_CURRENT, or the
   MISSION_SET_CURRENT message if the command is unsupported.
 - commands: COMMAND_LONG with retries (confirmation counted up) until COMMAND_ACK.
@@ -281,6 +282,10 @@ class TransferStats:
     seconds: float = 0.0
 
 
+class _Stalled(MissionTimeout):
+    """A download the vehicle stopped answering after it had said how many items it holds."""
+
+
 class MissionClient:
     """Mission protocol client for one vehicle channel (see the module docstring)."""
 
@@ -516,10 +521,29 @@ class MissionClient:
 
     def download(self, mission_type: int = 0,
                  progress: Callable[[int, int], None] | None = None) -> list[MissionItem]:
-        """The list of `mission_type` the vehicle holds."""
+        """The list of `mission_type` the vehicle holds. A download that stalls after MISSION_COUNT
+        (a vehicle abandoning it) is started again from MISSION_REQUEST_LIST, within
+        `TransferTiming.restart_budget` and `max_restarts` (`TransferStats.restarts`)."""
+        t_start = self.clock()
+        deadline = t_start + self.timing.restart_budget
+        restarts = 0
+        while True:
+            try:
+                items = self._download_once(mission_type, progress)
+            except _Stalled as exc:
+                if self.clock() >= deadline or restarts >= self.timing.max_restarts:
+                    raise MissionTimeout(f"{exc}; gave up after {restarts} restarts in "
+                                         f"{self.clock() - t_start:.1f} s") from None
+                restarts += 1
+                self.stats.restarts += 1
+                continue
+            self.stats.seconds = self.clock() - t_start
+            return items
+
+    def _download_once(self, mission_type: int, progress: Callable[[int, int], None] | None
+                       ) -> list[MissionItem]:
         sysid, compid = self._targets()
         ml = self._ml
-        t_start = self.clock()
         self.ch.clear(frozenset({"MISSION_COUNT", "MISSION_ITEM", "MISSION_ITEM_INT", "MISSION_ACK"}))
         name = mission_type_name(mission_type)
         count_msg = self._request(
@@ -529,16 +553,19 @@ class MissionClient:
         count = int(count_msg.count)
         items: list[MissionItem] = []
         for seq in range(count):
-            msg = self._request(
-                lambda s=seq: ml.MAVLink_mission_request_int_message(sysid, compid, s, mission_type),
-                frozenset({"MISSION_ITEM_INT", "MISSION_ITEM"}),
-                lambda m, s=seq: int(m.seq) == s and int(getattr(m, "mission_type", 0)) == mission_type,
-                self.timing.item_timeout, f"download of the {name}: item {seq} of {count}", mission_type)
+            try:
+                msg = self._request(
+                    lambda s=seq: ml.MAVLink_mission_request_int_message(sysid, compid, s, mission_type),
+                    frozenset({"MISSION_ITEM_INT", "MISSION_ITEM"}),
+                    lambda m, s=seq: int(m.seq) == s and int(getattr(m, "mission_type", 0)) == mission_type,
+                    self.timing.item_timeout, f"download of the {name}: item {seq} of {count}",
+                    mission_type)
+            except MissionTimeout as exc:
+                raise _Stalled(str(exc)) from None
             items.append(item_from_msg(msg))
             if progress is not None:
                 progress(seq + 1, count)
         self._send(ml.MAVLink_mission_ack_message(sysid, compid, MAV_MISSION_ACCEPTED, mission_type))
-        self.stats.seconds = self.clock() - t_start
         return items
 
     def clear(self, mission_type: int = 0) -> None:
