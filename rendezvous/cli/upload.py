@@ -7,6 +7,7 @@
     rendezvous download (--vehicles vehicles.toml --uav ID | --connection STR --system-id N)
                         --format qgc|wpl|json --out FILE [--fence] [--backend ...] [--timeout S]
                         [--autopilot ...] [--signing-key-file F | --signing-key-env VAR]
+    rendezvous check-mission FILE [--autopilot ardupilot|px4|generic] [--home LAT LON ALT]
 
 `upload` builds every UAV's timed mission from the plan (`rendezvous.mav.missions.build`; the autopilot
 from the
@@ -14,9 +15,11 @@ vehicles file, else --autopilot, else the vehicle's HEARTBEAT), uploads them all
 verifies each by download, optionally starts them together (`rendezvous.mav.gcs.upload`), prints one line per
 vehicle and exits 1 naming each vehicle that failed and why (0 when all succeeded). `download`
 writes what one vehicle holds (mission, and fence with --fence) with the export writers
-(`rendezvous.mav.missions.formats`). Bad input (plan, vehicles file, key) is one line and exit status 2;
-the signing
-key is never printed.
+(`rendezvous.mav.missions.formats`) and says what timing it carries (the schedule recovered from
+the items: waypoint times and speeds). `check-mission` reads any QGC WPL 110, .plan or mission
+JSON file and prints the same (exit 0; 1 when it carries no timing). Bad input (plan, vehicles
+file, key, mission file) is one line and exit status 2; `download --out` is checked before any
+work (an existing folder, a path under a file, no permission). The signing key is never printed.
 """
 
 from __future__ import annotations
@@ -28,7 +31,8 @@ from pathlib import Path
 from typing import Any
 
 from rendezvous.cli.args import positive
-from rendezvous.mav.missions.items import AUTOPILOTS
+from rendezvous.mav.dialect import AUTOPILOTS
+from rendezvous.mav.missions.formats import FORMAT_REGISTRY
 
 
 def _signing_args(p: Any) -> None:
@@ -65,7 +69,7 @@ def register(sub: Any, bench: Any) -> None:
     d.add_argument("--connection", metavar="STR", help="instead of --vehicles: e.g. udpout:127.0.0.1:14560")
     d.add_argument("--system-id", type=int, metavar="N")
     d.add_argument("--component-id", type=int, default=1, metavar="N")
-    d.add_argument("--format", choices=("qgc", "wpl", "json"), required=True)
+    d.add_argument("--format", choices=tuple(FORMAT_REGISTRY), required=True)
     d.add_argument("--out", type=Path, required=True, metavar="FILE")
     d.add_argument("--fence", action="store_true", help="also download the geofence (qgc, json)")
     d.add_argument("--backend", choices=("pymavlink", "mavsdk"), default="pymavlink")
@@ -74,6 +78,15 @@ def register(sub: Any, bench: Any) -> None:
     d.add_argument("--timeout", type=positive, default=10.0, metavar="S")
     _signing_args(d)
     d.set_defaults(func=cmd_download)
+
+    c = sub.add_parser("check-mission", help="read a mission file (.plan, .waypoints, .mission.json) and "
+                                              "show the timing it carries")
+    c.add_argument("file", type=Path, metavar="FILE")
+    c.add_argument("--autopilot", choices=AUTOPILOTS, default=None,
+                   help="the flavour of a .waypoints file (px4, generic: line 0 is only home)")
+    c.add_argument("--home", type=float, nargs=3, default=None, metavar=("LAT", "LON", "ALT"),
+                   help="home (deg, deg, m AMSL) when the file has none")
+    c.set_defaults(func=cmd_check_mission)
 
     b = bench.add_parser("upload", help="upload + verify the 7 paper V missions in parallel: loopback "
                                         "(target < 2 s) and 20 %% loss (target < 10 s)")
@@ -107,6 +120,8 @@ def report_table(reports: list[Any]) -> str:
             result = "verified, not started"
         else:
             result = f"FAILED at {r.stage}"
+        if r.restarts:
+            result += f" ({r.restarts} transfer restart{'s' if r.restarts > 1 else ''})"
         lines.append(f"{r.uav:>4} {r.autopilot or '?':>9} {r.items:>5} {r.fence_items:>5} "
                      f"{r.connect_s:7.2f}s {r.upload_s:6.2f}s {r.verify_s:6.2f}s {ack}  {result}")
     return "\n".join(lines)
@@ -216,17 +231,69 @@ def _download_target(args: argparse.Namespace) -> Any:
     return v
 
 
+def timing_lines(items: list[Any], home: Any, limit: int | None = None) -> list[str]:
+    """What timing a mission carries: the recovered schedule (waypoint times, speeds), or why none."""
+    from rendezvous.mav.missions.schedule import ScheduleError, recover_schedule
+
+    try:
+        sched = recover_schedule(items, home)
+    except ScheduleError as exc:
+        return [f"timing: none ({exc.message})"]
+    wps = sched.waypoints
+    speeds = [w.groundspeed for w in wps[1:]]
+    head = (f"timing: {len(wps)} timed waypoints over {sched.duration:.2f} s ({sched.timing}"
+            + (f", {min(speeds):.2f}-{max(speeds):.2f} m/s" if speeds else "") + ")")
+    lines = [head, f"{'seq':>5} {'t (s)':>9} {'ground (m/s)':>12} {'air (m/s)':>9} {'lat':>12} "
+                   f"{'lon':>12} {'alt AMSL (m)':>12}  command"]
+    shown = wps if limit is None or len(wps) <= limit else wps[:limit]
+    for w in shown:
+        air = f"{w.airspeed:9.2f}" if w.airspeed is not None else f"{'-':>9}"
+        lines.append(f"{w.seq:>5} {w.t:9.2f} {w.groundspeed:12.2f} {air} {w.lat:12.7f} {w.lon:12.7f} "
+                     f"{w.alt_amsl:12.2f}  {command_label(w.command)}")
+    if len(shown) < len(wps):
+        lines.append(f"  ... {len(wps) - len(shown)} more")
+    return lines
+
+
+def command_label(command: int) -> str:
+    from rendezvous.mav.wire import command_name
+
+    return command_name(command).removeprefix("MAV_CMD_")
+
+
+def cmd_check_mission(args: argparse.Namespace) -> int:
+    """Read any mission file and say what it holds and what timing it carries (exit 1: none)."""
+    from rendezvous.mav.missions.formats import format_of, mission_format, read_mission_file
+
+    fmt = format_of(args.file)
+    mf = read_mission_file(args.file, tuple(args.home) if args.home else None, args.autopilot)
+    home = mf.home
+    where = ("none" if home is None else f"{home[0]:.7f}, {home[1]:.7f}, {home[2]:.2f} m AMSL")
+    print(f"{args.file}: {mission_format(fmt).description}, {len(mf.items)} mission items, "
+          f"{len(mf.fence)} fence items, autopilot {mf.autopilot or 'not recorded'}, home {where}")
+    lines = timing_lines(mf.items, home)
+    print("\n".join(lines))
+    return 1 if lines[0].startswith("timing: none") else 0
+
+
 def cmd_download(args: argparse.Namespace) -> int:
+    from rendezvous.infra.output import check_output_file
     from rendezvous.mav.gcs.transfer import DiscoveryError, MissionTransferError
     from rendezvous.mav.gcs.vehicles import VehiclesError
-    from rendezvous.mav.missions.formats import MissionFile, ardupilot_home, write_mission_file
+    from rendezvous.mav.missions.formats import (
+        MissionFile,
+        ardupilot_home,
+        mission_format,
+        write_mission_file,
+    )
     from rendezvous.mav.missions.items import MISSION_TYPE_FENCE
 
+    check_output_file(args.out, "download file")  # before any work
     vehicle = _download_target(args)
     signing = _signing(args)
     if signing is not None and args.backend == "mavsdk":
         raise VehiclesError(None, "--backend", "MAVSDK has no MAVLink2 signing: use --backend pymavlink")
-    if args.fence and args.format == "wpl":
+    if args.fence and not mission_format(args.format).has_fence:
         print("note: a QGC WPL file has no place for a fence; it is not written", file=sys.stderr)
     try:
         if args.backend == "mavsdk":
@@ -254,12 +321,13 @@ def cmd_download(args: argparse.Namespace) -> int:
     if home is None and autopilot == "ardupilot":
         home = ardupilot_home(items)
     mf = MissionFile(items=items, home=home, autopilot=autopilot,
-                     fence=fence if args.format != "wpl" else [],
+                     fence=fence if mission_format(args.format).has_fence else [],
                      metadata={"uav": vehicle.uav, "system_id": vehicle.system_id,
                                "downloaded_from": vehicle.connection})
     write_mission_file(args.out, mf, args.format)
     fence_text = f", {len(fence)} fence items" if args.fence else ""
     print(f"{vehicle.label}: {len(items)} mission items{fence_text} written to {args.out}")
+    print("\n".join(timing_lines(items, home, limit=12)))
     return 0
 
 

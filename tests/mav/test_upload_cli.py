@@ -100,6 +100,7 @@ def test_downloads_in_every_format(tmp_path, plan_and_path, run_cli):
                                      "--system-id", 5, "--format", fmt, "--out", out_file)
             assert code == 0, err
             assert f"{len(held)} mission items" in out
+            assert "timed waypoints over" in out  # what timing the downloaded mission carries
             assert compare_missions(held, read_mission_file(out_file, autopilot="px4").items) == []
         code, _, err = run_cli("download", "--connection", f"udpout:127.0.0.1:{free_port()}",
                                "--system-id", 5, "--format", "json", "--out", tmp_path / "none.json",
@@ -172,3 +173,63 @@ def test_mavsdk_backend_from_the_cli(tmp_path, plan_and_path, run_cli):
         assert code == 0, err
         for uav, ep in zip(fleet.uav_ids, fleet.endpoints, strict=True):
             assert compare_missions(build_mission(plan, uav, autopilot="generic"), ep.missions.items()) == []
+
+
+# ------------------------------------------------------------------------------------------------
+# check-mission, and download's paths and timing
+
+
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4", "generic"])
+def test_check_mission_reads_every_format_and_says_its_timing(tmp_path, plan_and_path, run_cli, autopilot):
+    from rendezvous.mav.missions.build import MissionOptions, build_missions
+
+    from rendezvous.workflows.export import export_plan
+
+    plan, _ = plan_and_path
+    planned = build_missions(plan, MissionOptions(autopilot=autopilot))[2].planned
+    for fmt, suffix in (("qgc", ".plan"), ("wpl", ".waypoints"), ("json", ".mission.json")):
+        out = tmp_path / fmt
+        export_plan(plan, out, fmt, autopilot, force=True)
+        path = out / f"uav2{suffix}"
+        path.write_bytes(b"\xef\xbb\xbf" + path.read_bytes())  # and with a byte order mark
+        code, stdout, err = run_cli("check-mission", path)
+        assert code == 0 and err == "", err
+        lines = stdout.splitlines()
+        assert lines[0].startswith(f"{path}: ") and "home 47.3977420, 8.5455940, 488.00 m AMSL" in lines[0]
+        assert lines[1].startswith(f"timing: {len(planned)} timed waypoints over {planned[-1].t:.2f} s")
+        rows = lines[3:]
+        assert len(rows) == len(planned)
+        for row, w in zip(rows, planned, strict=True):
+            seq, t = row.split()[:2]
+            # a .waypoints file of a flavour without a home item: line 0 is home, items follow it
+            assert int(seq) == w.seq + (1 if fmt == "wpl" and autopilot != "ardupilot" else 0)
+            assert abs(float(t) - w.t) < 0.05
+
+
+def test_check_mission_bad_and_untimed_files(tmp_path, run_cli):
+    bad = tmp_path / "bad.waypoints"
+    bad.write_text("QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t47.0\n")
+    code, out, err = run_cli("check-mission", bad)
+    assert code == 2 and f"{bad}: line 2: expected 12" in err and err.count("\n") == 1 and out == ""
+    code, _, err = run_cli("check-mission", tmp_path / "none.plan")
+    assert code == 2 and "cannot read the file" in err
+    code, _, err = run_cli("check-mission", tmp_path / "x.kml")
+    assert code == 2 and "unknown mission file type" in err
+    untimed = tmp_path / "u.waypoints"
+    untimed.write_text("QGC WPL 110\n0\t0\t0\t16\t0\t0\t0\t0\t47.0\t8.0\t400.0\t1\n"
+                       "1\t1\t3\t16\t0\t0\t0\t0\t47.001\t8.0\t100.0\t1\n")
+    code, out, err = run_cli("check-mission", untimed)
+    assert code == 1 and "timing: none (carries no timing" in out and err == ""
+
+
+def test_download_checks_its_output_path_before_any_work(tmp_path, run_cli):
+    a_file = tmp_path / "f"
+    a_file.write_text("keep")
+    folder = tmp_path / "d"
+    folder.mkdir()
+    for out, message in ((folder, "is an existing folder"), (a_file / "x.plan", "is a file, not a folder")):
+        code, stdout, err = run_cli("download", "--connection", f"udpout:127.0.0.1:{free_port()}",
+                                    "--system-id", 1, "--format", "qgc", "--out", out, "--timeout", "5")
+        assert code == 2 and message in err and str(out) in err and err.count("\n") == 1, err
+        assert "HEARTBEAT" not in err  # refused before trying the vehicle
+    assert a_file.read_text() == "keep" and list(folder.iterdir()) == []
