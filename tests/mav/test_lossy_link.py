@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import threading
 import time
+from contextlib import contextmanager
 
 import pytest
 from rendezvous.mav.gcs.compare import compare_missions
@@ -54,7 +55,9 @@ def test_lossy_link_uploads_finish_and_verify():
                 r.stop()
 
 
-def test_link_cut_during_upload_fails_in_bounded_time_and_the_old_mission_stays():
+@contextmanager
+def one_vehicle_behind_a_relay():
+    """Our vehicle endpoint behind a (lossless until told) relay, and a connected session to it."""
     with StandaloneFleet.create(1, max_seconds=60) as fleet:
         ep = fleet.endpoint(1)
         with LossyRelay(("127.0.0.1", ep.port), max_seconds=60) as relay:
@@ -62,32 +65,37 @@ def test_link_cut_during_upload_fails_in_bounded_time_and_the_old_mission_stays(
             try:
                 s = PymavlinkSession(link, 1)
                 s.connect(5)
-                old = mission(20)
-                s.upload(old)
-                cut_at = []
-
-                def cut(done, total):
-                    if done == 10 and not cut_at:
-                        relay.loss = 1.0
-                        cut_at.append(time.monotonic())
-
-                with pytest.raises(MissionTimeout) as exc:
-                    s.upload(mission(40, shift=3), progress=cut)
-                waited = time.monotonic() - cut_at[0]
-                # 6 x 250 ms of silence, then one restart from MISSION_COUNT given as long to be asked
-                budget = 2 * s.client.timing.item_budget
-                assert waited <= budget + 0.5, waited
-                assert "then system 1" not in str(exc.value)
-                assert "no MISSION_REQUEST after the restart" in str(exc.value)
-                assert "system 1" in str(exc.value) and "stalled after item 10" in str(exc.value)
-                assert "no answer for" in str(exc.value)
-                assert ep.missions.items() == old  # partial upload discarded
-                relay.loss = 0.0
-                assert s.download() == old
-                time.sleep(0.3)  # the vehicle's own retries have run out meanwhile
-                assert ep.missions.stats.uploads_failed == 1
+                yield ep, relay, s
             finally:
                 link.close()
+
+
+def test_link_cut_during_upload_fails_in_bounded_time_and_the_old_mission_stays():
+    with one_vehicle_behind_a_relay() as (ep, relay, s):
+        old = mission(20)
+        s.upload(old)
+        cut_at = []
+
+        def cut(done, total):
+            if done == 10 and not cut_at:
+                relay.loss = 1.0
+                cut_at.append(time.monotonic())
+
+        with pytest.raises(MissionTimeout) as exc:
+            s.upload(mission(40, shift=3), progress=cut)
+        waited = time.monotonic() - cut_at[0]
+        # 6 x 250 ms of silence, then one restart from MISSION_COUNT given as long to be asked
+        budget = 2 * s.client.timing.item_budget
+        assert waited <= budget + 0.5, waited
+        assert "then system 1" not in str(exc.value)
+        assert "no MISSION_REQUEST after the restart" in str(exc.value)
+        assert "system 1" in str(exc.value) and "stalled after item 10" in str(exc.value)
+        assert "no answer for" in str(exc.value)
+        assert ep.missions.items() == old  # partial upload discarded
+        relay.loss = 0.0
+        assert s.download() == old
+        time.sleep(0.3)  # the vehicle's own retries have run out meanwhile
+        assert ep.missions.stats.uploads_failed == 1
 
 
 def test_total_loss_fails_every_vehicle_with_a_clear_error_within_the_budget():
@@ -128,35 +136,27 @@ def test_vehicle_giving_up_mid_transfer_gets_the_transfer_again_and_keeps_its_ol
     """Our vehicle cancels a transfer whose requests go unanswered for 6 x 250 ms; the link is cut
     for 2 s at item 10, so it does (its cancel is lost too). The client starts the whole transfer
     again when the link is back, reports the restart, and the vehicle held its old mission all along."""
-    with StandaloneFleet.create(1, max_seconds=60) as fleet:
-        ep = fleet.endpoint(1)
-        with LossyRelay(("127.0.0.1", ep.port), max_seconds=60) as relay:
-            link = MavlinkLink(parse_link(relay.connection)).open()
-            try:
-                s = PymavlinkSession(link, 1)
-                s.connect(5)
-                old, new = mission(20), mission(40, shift=7)
-                s.upload(old)
-                held_during_cut = []
+    with one_vehicle_behind_a_relay() as (ep, relay, s):
+        old, new = mission(20), mission(40, shift=7)
+        s.upload(old)
+        held_during_cut = []
 
-                def restore() -> None:
-                    time.sleep(2.0)
-                    held_during_cut.append(ep.missions.items())
-                    relay.loss = 0.0
+        def restore() -> None:
+            time.sleep(2.0)
+            held_during_cut.append(ep.missions.items())
+            relay.loss = 0.0
 
-                def cut(done, total):
-                    if done == 10 and relay.loss == 0.0 and not held_during_cut:
-                        relay.loss = 1.0
-                        threading.Thread(target=restore, daemon=True).start()
+        def cut(done, total):
+            if done == 10 and relay.loss == 0.0 and not held_during_cut:
+                relay.loss = 1.0
+                threading.Thread(target=restore, daemon=True).start()
 
-                stats = s.upload(new, progress=cut)
-                assert stats.restarts >= 1
-                assert held_during_cut == [old]
-                assert ep.missions.stats.uploads_failed >= 1  # the vehicle gave the first one up
-                assert compare_missions(new, ep.missions.items()) == []
-                assert compare_missions(new, s.download()) == []
-            finally:
-                link.close()
+        stats = s.upload(new, progress=cut)
+        assert stats.restarts >= 1
+        assert held_during_cut == [old]
+        assert ep.missions.stats.uploads_failed >= 1  # the vehicle gave the first one up
+        assert compare_missions(new, ep.missions.items()) == []
+        assert compare_missions(new, s.download()) == []
 
 
 def _mavsdk_run(n_vehicles: int, items: int, loss: float, seed: int) -> tuple[float, list]:
