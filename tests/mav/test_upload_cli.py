@@ -233,3 +233,50 @@ def test_download_checks_its_output_path_before_any_work(tmp_path, run_cli):
         assert code == 2 and message in err and str(out) in err and err.count("\n") == 1, err
         assert "HEARTBEAT" not in err  # refused before trying the vehicle
     assert a_file.read_text() == "keep" and list(folder.iterdir()) == []
+
+
+def test_ctrl_c_is_one_line_and_leaves_no_output(tmp_path):
+    """SIGINT to a real `rendezvous download` waiting for a vehicle: one line, status 130, no file."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "m.mission.json"
+    proc = subprocess.Popen([sys.executable, "-m", "rendezvous.cli.main", "download", "--connection",
+                             f"udpout:127.0.0.1:{free_port()}", "--system-id", "1", "--format", "json",
+                             "--out", str(out), "--timeout", "30"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    try:
+        time.sleep(2.0)
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=10)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130 and stderr == "rendezvous: interrupted\n", stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_ctrl_c_while_exporting_leaves_the_earlier_result(tmp_path, plan_and_path, run_cli, monkeypatch):
+    import rendezvous.workflows.export
+
+    _, path = plan_and_path
+    out = tmp_path / "out"
+    assert run_cli("export", path, "--out", out, "--force", "--no-plot")[0] == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    real = rendezvous.workflows.export.mission_file_text
+    calls = []
+
+    def interrupted(*args, **kw):  # Ctrl-C arrives while the third file is being written
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(*args, **kw)
+
+    monkeypatch.setattr(rendezvous.workflows.export, "mission_file_text", interrupted)
+    code, _, err = run_cli("export", path, "--out", out, "--force", "--no-plot", "--format", "wpl")
+    assert code == 130 and err == "rendezvous: interrupted\n"
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]
