@@ -370,8 +370,8 @@ class MissionClient:
                                         for f in fields(TransferStats) if f.name != "seconds"},
                                      seconds=self.stats.seconds)
             if self.clock() >= deadline or restarts >= self.timing.max_restarts:
-                raise self._silence(f"{why}; gave up after {restarts} restarts in "
-                                    f"{self.clock() - t_start:.1f} s", self.clock() - t_start)
+                raise MissionTimeout(f"{self.label}: {why}; gave up after {restarts} restarts in "
+                                     f"{self.clock() - t_start:.1f} s")
             restarts += 1
             self.stats.restarts += 1
             last_why = why

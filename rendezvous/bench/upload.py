@@ -48,11 +48,11 @@ def _plan(plan_path: Path | None, scenario_path: Path) -> tuple[Any, str]:
 
 
 def one_run_mavsdk_vehicles(missions: dict[int, list[Any]], autopilot: str, backend: str, loss: float,
-                            seed: int) -> dict:
+                            seed: int, disorder: bool = True) -> dict:
     """The same run against MAVSDK's MissionRawServer vehicles (verified by download only)."""
     ids = list(missions)
-    with MavsdkVehicles.create(ids, loss=loss, duplicate=0.05 if loss else 0.0, reorder=0.1 if loss else 0.0,
-                               seed=seed) as fleet:
+    dup, reorder = (0.05, 0.1) if loss and disorder else (0.0, 0.0)
+    with MavsdkVehicles.create(ids, loss=loss, duplicate=dup, reorder=reorder, seed=seed) as fleet:
         jobs = []
         for uav, conn in zip(ids, fleet.connections, strict=True):
             v = Vehicle(uav=uav, connection=conn, link=parse_link(conn), system_id=uav)
@@ -78,7 +78,8 @@ def _summary(reports: list[Any], wall: float, held_ok: bool, dropped: int, forwa
             "relay_dropped": dropped, "relay_forwarded": forwarded}
 
 
-def one_run(missions: dict[int, list[Any]], autopilot: str, backend: str, loss: float, seed: int) -> dict:
+def one_run(missions: dict[int, list[Any]], autopilot: str, backend: str, loss: float, seed: int,
+            disorder: bool = True) -> dict:
     ids = list(missions)
     fleet = StandaloneFleet.create(ids, autopilot=autopilot_named(autopilot).mav_autopilot, moving=False,
                                    max_seconds=120.0)
@@ -86,7 +87,8 @@ def one_run(missions: dict[int, list[Any]], autopilot: str, backend: str, loss: 
     try:
         fleet.start()
         if loss > 0:
-            relays = [LossyRelay(("127.0.0.1", ep.port), loss=loss, duplicate=0.05, reorder=0.1,
+            relays = [LossyRelay(("127.0.0.1", ep.port), loss=loss, duplicate=0.05 if disorder else 0.0,
+                                 reorder=0.1 if disorder else 0.0,
                                  seed=seed * 100 + k, max_seconds=120.0).start()
                       for k, ep in enumerate(fleet.endpoints)]
         connections = [r.connection for r in relays] if relays else [ep.connection for ep in fleet.endpoints]
@@ -134,7 +136,7 @@ def _plot(rows: list[dict], path: Path) -> None:
 
 
 def run(plan_path: Path | None, scenario_path: Path, autopilot: str, loss: float, repeats: int,
-        backends: list[str], out: Path | None, vehicle_side: str = "ours") -> int:
+        backends: list[str], out: Path | None, vehicle_side: str = "ours", disorder: bool = True) -> int:
     from rendezvous.mav.missions.build import build_mission
 
     plan, described = _plan(plan_path, scenario_path)
@@ -151,7 +153,7 @@ def run(plan_path: Path | None, scenario_path: Path, autopilot: str, loss: float
     for backend in backends:
         for condition, p in (("loopback", 0.0), ("lossy", loss)):
             runner = one_run_mavsdk_vehicles if vehicle_side == "mavsdk" else one_run
-            runs = [runner(missions, autopilot, backend, p, seed) for seed in range(repeats)]
+            runs = [runner(missions, autopilot, backend, p, seed, disorder) for seed in range(repeats)]
             good = [r for r in runs if r["ok"]]
             walls = [r["wall_s"] for r in runs]
             best = min(runs, key=lambda r: (not r["ok"], r["wall_s"]))
@@ -173,8 +175,9 @@ def run(plan_path: Path | None, scenario_path: Path, autopilot: str, loss: float
                   f"{max(walls):6.2f}s {best['transfer_s']:7.2f}s {best['connect_s']:8.2f}s {restarts:>8} "
                   f"{target:6.1f}s  {verdict}{' ' + errors if errors else ''}")
     print(f"times: wall time of discovery + upload + download + compare for all {len(missions)} vehicles in "
-          f"parallel, best of {repeats}; lossy: {loss:.0%} dropped each way, 5 % duplicated, 10 % reordered "
-          "(2-30 ms); 2 cores shared with other work, so treat them as upper bounds")
+          f"parallel, best of {repeats}; lossy: {loss:.0%} dropped each way"
+          + (", 5 % duplicated, 10 % reordered (2-30 ms)" if disorder else " (no duplicates, no reordering)")
+          + "; 2 cores shared with other work, so treat them as upper bounds")
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)

@@ -100,6 +100,8 @@ def register(sub: Any, bench: Any) -> None:
     b.add_argument("--out", type=Path, default=None, metavar="DIR")
     b.add_argument("--vehicle-side", choices=("ours", "mavsdk"), default="ours",
                    help="the vehicles: our endpoints (default) or MAVSDK's MissionRawServer (target 15 s)")
+    b.add_argument("--loss-only", action="store_true",
+                   help="the lossy link drops datagrams only (no duplicates, no reordering)")
     b.set_defaults(func=cmd_bench_upload)
 
 
@@ -335,4 +337,5 @@ def cmd_bench_upload(args: argparse.Namespace) -> int:
     from rendezvous.bench.upload import run
 
     return run(plan_path=args.plan, scenario_path=args.scenario, autopilot=args.autopilot, loss=args.loss,
-               repeats=args.repeats, backends=args.backends, out=args.out, vehicle_side=args.vehicle_side)
+               repeats=args.repeats, backends=args.backends, out=args.out, vehicle_side=args.vehicle_side,
+               disorder=not args.loss_only)
