@@ -27,7 +27,10 @@ HEARTBEAT (MAV_TYPE_GCS) once a second so that vehicles listening on UDP learn o
   MAV_MISSION_RESULT. A stale MAV_MISSION_ACCEPTED (before the last item went out) is ignored.
 - download: MISSION_REQUEST_LIST -> MISSION_COUNT, MISSION_REQUEST_INT for each item (accepts
   MISSION_ITEM_INT or MISSION_ITEM), MISSION_ACK at the end; a download the vehicle stops
-  answering halfway (MAVSDK's server abandons one on a reordered request) is started again.
+  answering halfway is started again. When an item's requests go unanswered for a third of the
+  item budget, the earlier items are asked for again, from the one before back (at most
+  `DOWNLOAD_WALK_BACK`), then forward: MAVSDK's server answers only the request for the item
+  after the last one it sent, so a delayed duplicate of an earlier request sets it back.
 - clear: MISSION_CLEAR_ALL -> MISSION_ACK; set current: MAV_CMD_DO_SET_MISSION_CURRENT, or the
   MISSION_SET_CURRENT message if the command is unsupported.
 - commands: COMMAND_LONG with retries (confirmation counted up) until COMMAND_ACK.
@@ -97,6 +100,7 @@ PROTOCOL_TYPES = frozenset({"MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_I
                             "MISSION_COUNT", "MISSION_ACK", "COMMAND_ACK", "MISSION_ITEM_REACHED"})
 UPLOAD_REPLIES = frozenset({"MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"})
 GCS_HEARTBEAT_PERIOD = 1.0
+DOWNLOAD_WALK_BACK = 4  # earlier items asked for again when a download request goes unanswered
 UNCONFIRMED = "unconfirmed"  # an upload whose every item was asked for and sent, without an ACK
 
 
@@ -279,6 +283,7 @@ class TransferStats:
     restarts: int = 0  # uploads started again from MISSION_COUNT after the vehicle gave up
     sent_ahead: int = 0  # items sent before their request, when a request seemed lost
     unconfirmed: int = 0  # every item sent, no MISSION_ACK heard: only a download can tell
+    walked_back: int = 0  # downloads that asked for earlier items again to get the vehicle going
     seconds: float = 0.0
 
 
@@ -481,11 +486,12 @@ class MissionClient:
 
     # -- download --------------------------------------------------------------------------------
     def _request(self, make: Callable[[], Any], types: frozenset[str], match: Callable[[Any], bool],
-                 spec: float, what: str, mission_type: int) -> Any:
-        """Send, wait for a matching answer, re-send on timeout. An error MISSION_ACK of this mission
-        type raises `MissionNack` unless MISSION_ACK is what is asked for."""
+                 spec: float, what: str, mission_type: int, budget: float | None = None) -> Any:
+        """Send, wait for a matching answer, re-send on timeout (for `budget` s, default the
+        specification's). An error MISSION_ACK of this mission type raises `MissionNack` unless
+        MISSION_ACK is what is asked for."""
         want_ack = "MISSION_ACK" in types
-        budget = spec * (self.timing.retries + 1)
+        budget = spec * (self.timing.retries + 1) if budget is None else budget
 
         def accept(m: Any) -> bool:
             if m.get_type() == "MISSION_ACK":
@@ -552,21 +558,48 @@ class MissionClient:
             self.timing.timeout, f"download of the {name}: no MISSION_COUNT", mission_type)
         count = int(count_msg.count)
         items: list[MissionItem] = []
+
+        def ask(seq: int, budget: float | None = None) -> Any:
+            return self._request(
+                lambda: ml.MAVLink_mission_request_int_message(sysid, compid, seq, mission_type),
+                frozenset({"MISSION_ITEM_INT", "MISSION_ITEM"}),
+                lambda m: int(m.seq) == seq and int(getattr(m, "mission_type", 0)) == mission_type,
+                self.timing.item_timeout, f"download of the {name}: item {seq} of {count}", mission_type,
+                budget)
+
+        short = self.timing.item_budget / 3
         for seq in range(count):
             try:
-                msg = self._request(
-                    lambda s=seq: ml.MAVLink_mission_request_int_message(sysid, compid, s, mission_type),
-                    frozenset({"MISSION_ITEM_INT", "MISSION_ITEM"}),
-                    lambda m, s=seq: int(m.seq) == s and int(getattr(m, "mission_type", 0)) == mission_type,
-                    self.timing.item_timeout, f"download of the {name}: item {seq} of {count}",
-                    mission_type)
-            except MissionTimeout as exc:
-                raise _Stalled(str(exc)) from None
+                msg = ask(seq, short if seq > 0 else None)
+            except MissionTimeout:
+                msg = self._walk_back(ask, seq, short)
             items.append(item_from_msg(msg))
             if progress is not None:
                 progress(seq + 1, count)
         self._send(ml.MAVLink_mission_ack_message(sysid, compid, MAV_MISSION_ACCEPTED, mission_type))
         return items
+
+    def _walk_back(self, ask: Callable[..., Any], seq: int, short: float) -> Any:
+        """Item `seq` after its requests went unanswered. A vehicle that answers only the request
+        for the item after the last one it sent (MAVSDK's server) is set back by a delayed
+        duplicate of an earlier request: ask for the earlier items, from seq - 1 back, until one is
+        answered, then forward again to `seq`. `_Stalled` when none is."""
+        for back in range(seq - 1, max(seq - 1 - DOWNLOAD_WALK_BACK, -1), -1):
+            try:
+                ask(back, short)
+            except MissionTimeout:
+                continue
+            self.stats.walked_back += 1
+            try:
+                for forward in range(back + 1, seq):
+                    ask(forward, short)
+                return ask(seq)
+            except MissionTimeout as exc:
+                raise _Stalled(str(exc)) from None
+        try:
+            return ask(seq)
+        except MissionTimeout as exc:
+            raise _Stalled(str(exc)) from None
 
     def clear(self, mission_type: int = 0) -> None:
         sysid, compid = self._targets()
