@@ -2,7 +2,8 @@
 
 `MavsdkVehicles.create(ids, loss=...)` starts one `Mavsdk` instance per system id, configured as
 an autopilot (it sends its own HEARTBEAT) with a `MissionRawServer`, listening on a free loopback
-UDP port; with `loss > 0` each sits behind its own `rendezvous.testing.relay.LossyRelay`.
+UDP port; with `loss > 0` (or `relay=True`) each sits behind its own
+`rendezvous.testing.relay.LossyRelay`, whose loss may be changed while it runs.
 `connections` are what a ground station connects to (`udpout:127.0.0.1:PORT`). MAVSDK's vehicle
 side re-requests an item 0.5 s after the last message it received and does not repeat its final
 MISSION_ACK. Everything stops at the end of the `with` block (relays also after `max_seconds`).
@@ -33,7 +34,7 @@ class MavsdkVehicles:
 
     @classmethod
     def create(cls, ids: list[int], *, loss: float = 0.0, duplicate: float = 0.0, reorder: float = 0.0,
-               seed: int = 0, max_seconds: float = 120.0) -> MavsdkVehicles:
+               seed: int = 0, max_seconds: float = 120.0, relay: bool = False) -> MavsdkVehicles:
         from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk
         from mavsdk.plugins.mission_raw_server import MissionRawServer
 
@@ -55,7 +56,7 @@ class MavsdkVehicles:
                     raise RuntimeError("MAVSDK could not bind a loopback UDP port")
                 fleet.ports.append(port)
                 fleet._servers.append(MissionRawServer(sdk.server_component()))
-                if loss > 0 or duplicate > 0 or reorder > 0:
+                if relay or loss > 0 or duplicate > 0 or reorder > 0:
                     fleet.relays.append(LossyRelay(("127.0.0.1", port), loss=loss, duplicate=duplicate,
                                                    reorder=reorder, seed=seed * 100 + k,
                                                    max_seconds=max_seconds).start())

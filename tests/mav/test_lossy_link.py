@@ -191,3 +191,25 @@ def test_seven_mavsdk_vehicles_at_20_percent_loss_verify_within_15_s():
     assert [r.error for r in reports if not r.ok] == []
     assert all(r.verified for r in reports)
     assert wall < 15.0, (wall, [(r.uav, r.restarts, r.upload_s) for r in reports])
+
+
+def test_downloads_from_mavsdk_survive_duplicated_and_reordered_requests():
+    """MAVSDK's server answers only the request after its last answer: a delayed duplicate of an
+    earlier request sets it back, and the client walks back to get it going again."""
+    from rendezvous.testing.mavsdk_vehicles import MavsdkVehicles
+
+    items = mission(60)
+    with MavsdkVehicles.create([1], relay=True, seed=3) as fleet:
+        relay = fleet.relays[0]
+        link = MavlinkLink(parse_link(fleet.connections[0])).open()
+        try:
+            s = PymavlinkSession(link, 1)
+            s.connect(10)
+            s.upload(items)
+            relay.loss, relay.duplicate, relay.reorder = 0.2, 0.1, 0.2
+            for _ in range(3):
+                assert compare_missions(items, s.download()) == []
+            assert relay.to_vehicle.delayed + relay.to_ground.delayed > 0
+            assert s.client.stats.walked_back > 0  # how it got going again
+        finally:
+            link.close()
