@@ -399,3 +399,69 @@ def test_upload_all_opens_a_shared_link_once(fleet):
         assert compare_missions(missions[1], a.missions.items()) == []
         assert compare_missions(missions[2], b.missions.items()) == []
         assert len(hub.clients) == 1  # one ground station socket for both vehicles
+
+
+class GivingUpVehicle(ScriptedVehicle):
+    """Asks for the first items, then cancels the transfer (MAV_MISSION_OPERATION_CANCELLED, as a
+    vehicle whose own retries ran out); accepts the next transfer whole."""
+
+    def __init__(self, n, give_up_after=3, result=15):
+        super().__init__(list(range(n)))
+        self.give_up_after = give_up_after
+        self.result = result
+        self.counts = 0
+
+    def run(self):
+        try:
+            for transfer in range(2):
+                count = self.recv(time.monotonic() + 10, {"MISSION_COUNT"})
+                assert count is not None
+                self.counts += 1
+                self.items = {}
+                for seq in range(int(count.count)):
+                    self.send(ml.MAVLink_mission_request_int_message(255, 190, seq, 0), self.peer)
+                    item = self.recv(time.monotonic() + 1.0, {"MISSION_ITEM_INT"})
+                    assert item is not None and item.seq == seq
+                    self.items[seq] = item
+                    if transfer == 0 and seq == self.give_up_after:
+                        self.send(ml.MAVLink_mission_ack_message(255, 190, self.result, 0), self.peer)
+                        break
+                else:
+                    self.send(ml.MAVLink_mission_ack_message(255, 190, 0, 0), self.peer)
+        except Exception as exc:
+            self.error = exc
+        finally:
+            time.sleep(0.2)
+            self.sock.close()
+
+
+@pytest.mark.parametrize("result", [15, 1])  # MAV_MISSION_OPERATION_CANCELLED, MAV_MISSION_ERROR
+def test_a_transfer_the_vehicle_gives_up_is_started_again(result):
+    items = mission(12)
+    v = GivingUpVehicle(len(items), result=result)
+    v.thread.start()
+    link = MavlinkLink(parse_link(f"udpout:127.0.0.1:{v.port}")).open()
+    try:
+        s = PymavlinkSession(link, 9)
+        s.connect(5)
+        stats = s.upload(items)
+        v.thread.join(5)
+        assert v.error is None and v.counts == 2
+        assert stats.restarts == 1 and s.client.stats.restarts == 1
+        assert sorted(v.items) == list(range(12))
+    finally:
+        link.close()
+
+
+def test_a_refusal_is_not_started_again():
+    v = GivingUpVehicle(12, result=4)  # MAV_MISSION_NO_SPACE
+    v.thread.start()
+    link = MavlinkLink(parse_link(f"udpout:127.0.0.1:{v.port}")).open()
+    try:
+        s = PymavlinkSession(link, 9)
+        s.connect(5)
+        with pytest.raises(MissionNack, match="MAV_MISSION_NO_SPACE"):
+            s.upload(mission(12))
+        assert v.counts == 1
+    finally:
+        link.close()

@@ -104,3 +104,10 @@ def test_unreadable_files(tmp_path):
         load_vehicles(write(tmp_path, "[[vehicles]\nuav = 1\n"))
     with pytest.raises(VehiclesError, match="no vehicles"):
         load_vehicles(write(tmp_path, "vehicles = []\n"))
+
+
+def test_a_byte_order_mark_is_accepted(tmp_path):
+    p = tmp_path / "vehicles.toml"
+    p.write_bytes(b"\xef\xbb\xbf" + b'[[vehicles]]\nuav = 1\nconnection = "udpout:127.0.0.1:14560"\n'
+                  b"system_id = 1\n")
+    assert [v.uav for v in load_vehicles(p)] == [1]
