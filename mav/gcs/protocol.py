@@ -8,14 +8,29 @@ HEARTBEAT (MAV_TYPE_GCS) once a second so that vehicles listening on UDP learn o
 `MissionClient` runs the protocol on one channel:
 - upload: MISSION_COUNT, then answers every MISSION_REQUEST_INT *and* the older MISSION_REQUEST
   (ArduPlane asks with that) with MISSION_ITEM_INT, in whatever order they come, repeated
-  requests included, until MISSION_ACK. MAV_MISSION_INVALID_SEQUENCE is not fatal (ArduPilot
-  reports an out-of-order item that way and goes on), nor is MAV_MISSION_OPERATION_CANCELLED (a
-  vehicle giving up an earlier transfer: if it gave up this one, the timeout says so); any other
-  error ACK fails the upload,
-  named by its MAV_MISSION_RESULT. A stale MAV_MISSION_ACCEPTED (before the last item went out)
-  is ignored.
+  requests included, until MISSION_ACK. An unanswered item is re-sent at most
+  `TransferTiming.item_resends` times in a row; then the client waits for the vehicle's own
+  re-request (a vehicle such as MAVSDK's MissionRawServer restarts its timer on every item it
+  receives, so endless re-sends of the item before the one it wants keep it from ever asking
+  again). With each re-send goes the next item, unasked: when the vehicle's request was the
+  message lost, it takes that item as its next one instead of waiting out its own timeout; a
+  vehicle that wants the earlier item ignores it (the protocol drops out-of-sequence items).
+  MAV_MISSION_INVALID_SEQUENCE is not fatal (ArduPilot reports an out-of-order item that way and
+  goes on). A vehicle that gives up the transfer (MISSION_ACK
+  MAV_MISSION_OPERATION_CANCELLED or MAV_MISSION_ERROR) or goes quiet after it started asking gets
+  the whole transfer again from MISSION_COUNT, within `TransferTiming.restart_budget` seconds and
+  `max_restarts` restarts (`TransferStats.restarts`); it keeps its old mission until a new one is
+  complete. When every item was asked for and sent but no MISSION_ACK comes (a lost ACK: MAVSDK's
+  server does not repeat it), `upload` returns with `TransferStats.unconfirmed` set: the
+  download that verifies it tells (`rendezvous.mav.gcs.upload.upload_verified`). Any other error
+  ACK is a refusal and fails the upload, named by its
+  MAV_MISSION_RESULT. A stale MAV_MISSION_ACCEPTED (before the last item went out) is ignored.
 - download: MISSION_REQUEST_LIST -> MISSION_COUNT, MISSION_REQUEST_INT for each item (accepts
-  MISSION_ITEM_INT or MISSION_ITEM), MISSION_ACK at the end.
+  MISSION_ITEM_INT or MISSION_ITEM), MISSION_ACK at the end; a download the vehicle stops
+  answering halfway is started again. When an item's requests go unanswered for a third of the
+  item budget, the earlier items are asked for again, from the one before back (at most
+  `DOWNLOAD_WALK_BACK`), then forward: MAVSDK's server answers only the request for the item
+  after the last one it sent, so a delayed duplicate of an earlier request sets it back.
 - clear: MISSION_CLEAR_ALL -> MISSION_ACK; set current: MAV_CMD_DO_SET_MISSION_CURRENT, or the
   MISSION_SET_CURRENT message if the command is unsupported.
 - commands: COMMAND_LONG with retries (confirmation counted up) until COMMAND_ACK.
@@ -32,9 +47,32 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
+from rendezvous.mav.dialect import (
+    ARDUPILOT,
+    MAV_AUTOPILOT_INVALID,
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_SET_MISSION_CURRENT,
+    MAV_CMD_DO_SET_MODE,
+    MAV_CMD_MISSION_START,
+    MAV_CMD_REQUEST_MESSAGE,
+    MAV_MISSION_ACCEPTED,
+    MAV_MISSION_ERROR,
+    MAV_MISSION_INVALID_SEQUENCE,
+    MAV_MISSION_OPERATION_CANCELLED,
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_IN_PROGRESS,
+    MAV_RESULT_UNSUPPORTED,
+    MAV_STATE_ACTIVE,
+    MAV_TYPE_GCS,
+    MAVLINK_MSG_ID_HEARTBEAT,
+    MAVLINK_MSG_ID_HOME_POSITION,
+    PLANE_MODE_AUTO,
+    autopilot,
+)
 from rendezvous.mav.gcs.transfer import (
     CommandError,
     DiscoveryError,
@@ -54,28 +92,16 @@ from rendezvous.mav.wire import (
     mission_type_name,
 )
 
-MAV_MISSION_ACCEPTED = 0
-MAV_MISSION_INVALID_SEQUENCE = 13
-MAV_MISSION_OPERATION_CANCELLED = 15
 NOT_FATAL = (MAV_MISSION_INVALID_SEQUENCE, MAV_MISSION_OPERATION_CANCELLED)
-MAV_RESULT_ACCEPTED = 0
-MAV_RESULT_TEMPORARILY_REJECTED = 1
-MAV_RESULT_DENIED = 2
-MAV_RESULT_UNSUPPORTED = 3
-MAV_RESULT_FAILED = 4
-MAV_RESULT_IN_PROGRESS = 5
-MAV_CMD_DO_SET_MODE = 176
-MAV_CMD_DO_SET_MISSION_CURRENT = 224
-MAV_CMD_MISSION_START = 300
-MAV_CMD_COMPONENT_ARM_DISARM = 400
-MAV_CMD_REQUEST_MESSAGE = 512
-ARDUPLANE_AUTO = 10
-MODE_FLAG_ARMED = 128
+# error ACKs of a vehicle giving up a transfer rather than refusing the mission: start it again
+RESTARTABLE = (MAV_MISSION_OPERATION_CANCELLED, MAV_MISSION_ERROR)
 
 PROTOCOL_TYPES = frozenset({"MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ITEM", "MISSION_ITEM_INT",
                             "MISSION_COUNT", "MISSION_ACK", "COMMAND_ACK", "MISSION_ITEM_REACHED"})
 UPLOAD_REPLIES = frozenset({"MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"})
 GCS_HEARTBEAT_PERIOD = 1.0
+DOWNLOAD_WALK_BACK = 4  # earlier items asked for again when a download request goes unanswered
+UNCONFIRMED = "unconfirmed"  # an upload whose every item was asked for and sent, without an ACK
 
 
 class Channel:
@@ -200,7 +226,8 @@ class MavlinkLink:
             return
         self._last_heartbeat = time.monotonic()
         try:
-            self.send(self._ml.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))  # MAV_TYPE_GCS, AUTOPILOT_INVALID
+            self.send(self._ml.MAVLink_heartbeat_message(MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0,
+                                                           MAV_STATE_ACTIVE, 3))
         except OSError:
             pass
 
@@ -224,7 +251,7 @@ class MavlinkLink:
             if target not in (None, 0, self.source_system):
                 continue  # addressed to another ground station on the same link
             src = (msg.get_srcSystem(), msg.get_srcComponent())
-            if kind == "HEARTBEAT" and msg.autopilot != 8:
+            if kind == "HEARTBEAT" and msg.autopilot != MAV_AUTOPILOT_INVALID:
                 self._seen[src[0]] = int(msg.autopilot)
             channel = self._channels.get(src)
             if channel is not None:
@@ -253,7 +280,15 @@ class TransferStats:
     resends: int = 0
     duplicates_ignored: int = 0
     cancelled: int = 0  # MAV_MISSION_OPERATION_CANCELLED received during an upload
+    restarts: int = 0  # uploads started again from MISSION_COUNT after the vehicle gave up
+    sent_ahead: int = 0  # items sent before their request, when a request seemed lost
+    unconfirmed: int = 0  # every item sent, no MISSION_ACK heard: only a download can tell
+    walked_back: int = 0  # downloads that asked for earlier items again to get the vehicle going
     seconds: float = 0.0
+
+
+class _Stalled(MissionTimeout):
+    """A download the vehicle stopped answering after it had said how many items it holds."""
 
 
 class MissionClient:
@@ -310,11 +345,50 @@ class MissionClient:
     # -- upload ----------------------------------------------------------------------------------
     def upload(self, items: list[MissionItem], mission_type: int = 0,
                progress: Callable[[int, int], None] | None = None) -> TransferStats:
-        """Upload `items` as the list of `mission_type`; returns when the vehicle has ACKed it."""
+        """Upload `items` as the list of `mission_type`; returns when the vehicle has ACKed it.
+
+        A transfer the vehicle abandons (an error MISSION_ACK that is not a refusal, or silence
+        after it started asking) is started again from MISSION_COUNT, within
+        `TransferTiming.restart_budget` seconds in all; `TransferStats.restarts` counts them. A
+        refusal (`MissionNack`) or a vehicle that never asks (`MissionTimeout`) ends it at once.
+        """
         items = [replace(it, seq=i, mission_type=mission_type) for i, it in enumerate(items)]
+        t_start = self.clock()
+        deadline = t_start + self.timing.restart_budget
+        before = replace(self.stats)
+        restarts = 0
+        last_why = ""
+        while True:
+            try:
+                why = self._upload_once(items, mission_type, progress, deadline, restarted=restarts > 0)
+            except MissionTimeout as exc:
+                if restarts == 0:
+                    raise
+                then = str(exc).removeprefix(f"{self.label}: ")
+                raise MissionTimeout(f"{self.label}: {last_why}; then {then}") from None
+            if why is UNCONFIRMED:
+                self.stats.unconfirmed += 1
+                why = None
+            if why is None:
+                self.stats.seconds = self.clock() - t_start
+                return TransferStats(**{f.name: getattr(self.stats, f.name) - getattr(before, f.name)
+                                        for f in fields(TransferStats) if f.name != "seconds"},
+                                     seconds=self.stats.seconds)
+            if self.clock() >= deadline or restarts >= self.timing.max_restarts:
+                raise MissionTimeout(f"{self.label}: {why}; gave up after {restarts} restarts in "
+                                     f"{self.clock() - t_start:.1f} s")
+            restarts += 1
+            self.stats.restarts += 1
+            last_why = why
+
+    def _upload_once(self, items: list[MissionItem], mission_type: int,
+                     progress: Callable[[int, int], None] | None, deadline: float,
+                     restarted: bool = False) -> str | None:
+        """One transfer from MISSION_COUNT to MISSION_ACK: None when accepted, else why it must be
+        started again. Raises `MissionNack` on a refusal, `MissionTimeout` when no item is asked for
+        (within the item budget when `restarted`: the vehicle was answering a moment ago)."""
         n = len(items)
         sysid, compid = self._targets()
-        t_start = self.clock()
         self.ch.clear(UPLOAD_REPLIES)
         count_msg = self._ml.MAVLink_mission_count_message(sysid, compid, n, mission_type)
         self._send(count_msg)
@@ -324,28 +398,49 @@ class MissionClient:
         sent_n: dict[int, int] = {-1: 1}
         last_item = -1
         highest = -1
+        resent_in_a_row = 0
 
         def ours(m: Any) -> bool:
             return int(getattr(m, "mission_type", 0)) == mission_type
 
+        name = mission_type_name(mission_type)
         while True:
             started = highest >= 0
-            budget = self.timing.item_budget if started else self.timing.budget
-            rto = self._rto(self.timing.item_timeout if started else self.timing.timeout)
-            wait = min(last_sent + rto, last_activity + budget) - self.clock()
+            budget = self.timing.item_budget if started or restarted else self.timing.budget
+            # MISSION_COUNT is re-sent no faster than once per item timeout: a vehicle finishing an
+            # earlier transfer (after a restart) ignores it, and a flood would keep it from timing out
+            rto = (self._rto(self.timing.item_timeout) if started else
+                   self._rto(self.timing.timeout, floor=self.timing.item_timeout))
+            quiet = started and resent_in_a_row >= self.timing.item_resends
+            next_send = last_activity + budget if quiet else last_sent + rto
+            wait = min(next_send, last_activity + budget, max(deadline, now + 0.01)) - self.clock()
             msg = self.ch.recv(UPLOAD_REPLIES, wait, ours)
             now = self.clock()
             if msg is None:
-                if now - last_activity >= budget:
-                    what = (f"upload of the {mission_type_name(mission_type)} ({n} items)" +
-                            (f", stalled after item {highest}" if started else ", no MISSION_REQUEST"))
-                    raise self._silence(what, now - last_activity)
+                if now - last_activity >= budget or (started and now >= deadline):
+                    if not started:
+                        what = ("no MISSION_REQUEST after the restart" if restarted else
+                                f"upload of the {name} ({n} items), no MISSION_REQUEST")
+                        raise self._silence(what, now - last_activity)
+                    if highest == n - 1 and last_item == n - 1:
+                        return UNCONFIRMED  # every item went out; the ACK may be what was lost
+                    return (f"upload of the {name} ({n} items), stalled after item {highest}: no answer "
+                            f"for {now - last_activity:.1f} s")
+                if quiet:
+                    continue  # the vehicle's own re-request is due: re-sending would delay it
                 if now - last_sent >= rto:
                     self.stats.resends += 1
                     if last_item < 0:
                         self._send(count_msg)
                     else:
                         self._send(item_int_msg(items[last_item], sysid, compid, mission_type))
+                        resent_in_a_row += 1
+                        ahead = last_item + 1
+                        if ahead == highest + 1 and ahead < n:
+                            # the item the vehicle asks for next, in case its request was the one
+                            # lost: it takes it when it is its next, else ignores it
+                            self._send(item_int_msg(items[ahead], sysid, compid, mission_type))
+                            self.stats.sent_ahead += 1
                     sent_n[last_item] = sent_n.get(last_item, 0) + 1
                     sent_at[last_item] = now
                     last_sent = now
@@ -354,19 +449,24 @@ class MissionClient:
             if kind == "MISSION_ACK":
                 if msg.type == MAV_MISSION_ACCEPTED:
                     if n == 0 or highest == n - 1:
-                        self.stats.seconds = now - t_start
                         if progress is not None:
                             progress(n, n)
-                        return self.stats
+                        return None
                     continue  # stale
-                if msg.type in NOT_FATAL:
+                if msg.type == MAV_MISSION_INVALID_SEQUENCE:
+                    continue  # ArduPilot's word for an item out of order: it asks again
+                if msg.type in RESTARTABLE:
                     self.stats.cancelled += int(msg.type == MAV_MISSION_OPERATION_CANCELLED)
-                    continue
+                    if not started and msg.type == MAV_MISSION_OPERATION_CANCELLED:
+                        continue  # the end of an earlier transfer, not of this one
+                    return (f"upload of the {name} ({n} items): the vehicle gave up after item {highest} "
+                            f"({mission_result_name(int(msg.type))})")
                 raise self._nack("upload", mission_type, int(msg.type))
             seq = int(msg.seq)
             if not 0 <= seq < n:
                 continue
             last_activity = now
+            resent_in_a_row = 0
             if seq > highest:
                 prev = seq - 1
                 if sent_n.get(prev) == 1 and prev in sent_at:  # Karn: no sample from re-sent messages
@@ -386,11 +486,12 @@ class MissionClient:
 
     # -- download --------------------------------------------------------------------------------
     def _request(self, make: Callable[[], Any], types: frozenset[str], match: Callable[[Any], bool],
-                 spec: float, what: str, mission_type: int) -> Any:
-        """Send, wait for a matching answer, re-send on timeout. An error MISSION_ACK of this mission
-        type raises `MissionNack` unless MISSION_ACK is what is asked for."""
+                 spec: float, what: str, mission_type: int, budget: float | None = None) -> Any:
+        """Send, wait for a matching answer, re-send on timeout (for `budget` s, default the
+        specification's). An error MISSION_ACK of this mission type raises `MissionNack` unless
+        MISSION_ACK is what is asked for."""
         want_ack = "MISSION_ACK" in types
-        budget = spec * (self.timing.retries + 1)
+        budget = spec * (self.timing.retries + 1) if budget is None else budget
 
         def accept(m: Any) -> bool:
             if m.get_type() == "MISSION_ACK":
@@ -426,10 +527,29 @@ class MissionClient:
 
     def download(self, mission_type: int = 0,
                  progress: Callable[[int, int], None] | None = None) -> list[MissionItem]:
-        """The list of `mission_type` the vehicle holds."""
+        """The list of `mission_type` the vehicle holds. A download that stalls after MISSION_COUNT
+        (a vehicle abandoning it) is started again from MISSION_REQUEST_LIST, within
+        `TransferTiming.restart_budget` and `max_restarts` (`TransferStats.restarts`)."""
+        t_start = self.clock()
+        deadline = t_start + self.timing.restart_budget
+        restarts = 0
+        while True:
+            try:
+                items = self._download_once(mission_type, progress)
+            except _Stalled as exc:
+                if self.clock() >= deadline or restarts >= self.timing.max_restarts:
+                    raise MissionTimeout(f"{exc}; gave up after {restarts} restarts in "
+                                         f"{self.clock() - t_start:.1f} s") from None
+                restarts += 1
+                self.stats.restarts += 1
+                continue
+            self.stats.seconds = self.clock() - t_start
+            return items
+
+    def _download_once(self, mission_type: int, progress: Callable[[int, int], None] | None
+                       ) -> list[MissionItem]:
         sysid, compid = self._targets()
         ml = self._ml
-        t_start = self.clock()
         self.ch.clear(frozenset({"MISSION_COUNT", "MISSION_ITEM", "MISSION_ITEM_INT", "MISSION_ACK"}))
         name = mission_type_name(mission_type)
         count_msg = self._request(
@@ -438,18 +558,48 @@ class MissionClient:
             self.timing.timeout, f"download of the {name}: no MISSION_COUNT", mission_type)
         count = int(count_msg.count)
         items: list[MissionItem] = []
-        for seq in range(count):
-            msg = self._request(
-                lambda s=seq: ml.MAVLink_mission_request_int_message(sysid, compid, s, mission_type),
+
+        def ask(seq: int, budget: float | None = None) -> Any:
+            return self._request(
+                lambda: ml.MAVLink_mission_request_int_message(sysid, compid, seq, mission_type),
                 frozenset({"MISSION_ITEM_INT", "MISSION_ITEM"}),
-                lambda m, s=seq: int(m.seq) == s and int(getattr(m, "mission_type", 0)) == mission_type,
-                self.timing.item_timeout, f"download of the {name}: item {seq} of {count}", mission_type)
+                lambda m: int(m.seq) == seq and int(getattr(m, "mission_type", 0)) == mission_type,
+                self.timing.item_timeout, f"download of the {name}: item {seq} of {count}", mission_type,
+                budget)
+
+        short = self.timing.item_budget / 3
+        for seq in range(count):
+            try:
+                msg = ask(seq, short if seq > 0 else None)
+            except MissionTimeout:
+                msg = self._walk_back(ask, seq, short)
             items.append(item_from_msg(msg))
             if progress is not None:
                 progress(seq + 1, count)
         self._send(ml.MAVLink_mission_ack_message(sysid, compid, MAV_MISSION_ACCEPTED, mission_type))
-        self.stats.seconds = self.clock() - t_start
         return items
+
+    def _walk_back(self, ask: Callable[..., Any], seq: int, short: float) -> Any:
+        """Item `seq` after its requests went unanswered. A vehicle that answers only the request
+        for the item after the last one it sent (MAVSDK's server) is set back by a delayed
+        duplicate of an earlier request: ask for the earlier items, from seq - 1 back, until one is
+        answered, then forward again to `seq`. `_Stalled` when none is."""
+        for back in range(seq - 1, max(seq - 1 - DOWNLOAD_WALK_BACK, -1), -1):
+            try:
+                ask(back, short)
+            except MissionTimeout:
+                continue
+            self.stats.walked_back += 1
+            try:
+                for forward in range(back + 1, seq):
+                    ask(forward, short)
+                return ask(seq)
+            except MissionTimeout as exc:
+                raise _Stalled(str(exc)) from None
+        try:
+            return ask(seq)
+        except MissionTimeout as exc:
+            raise _Stalled(str(exc)) from None
 
     def clear(self, mission_type: int = 0) -> None:
         sysid, compid = self._targets()
@@ -518,8 +668,9 @@ def wait_heartbeat(channel: Channel, timeout: float, label: str | None = None) -
         channel.link.send_heartbeat()  # a vehicle on udpin learns our address from it
         # and ask for its HEARTBEAT rather than wait for the next one (MAV_CMD_REQUEST_MESSAGE 0)
         channel.send(mavlink_module().MAVLink_command_long_message(channel.system_id, channel.component_id,
-                                                                   MAV_CMD_REQUEST_MESSAGE, 0, 0, 0, 0, 0,
-                                                                   0, 0, 0))
+                                                                   MAV_CMD_REQUEST_MESSAGE, 0,
+                                                                   MAVLINK_MSG_ID_HEARTBEAT, 0, 0, 0, 0,
+                                                                   0, 0))
     if not ok:
         seen = channel.link.systems_seen
         others = ", ".join(str(s) for s in sorted(seen)) if seen else "none"
@@ -535,7 +686,7 @@ def wait_heartbeat(channel: Channel, timeout: float, label: str | None = None) -
     hb = channel.latest["HEARTBEAT"]
     return VehicleInfo(system_id=channel.system_id, component_id=channel.component_id,
                        autopilot=int(hb.autopilot), vehicle_type=int(hb.type), base_mode=int(hb.base_mode),
-                       custom_mode=int(hb.custom_mode), armed=bool(hb.base_mode & MODE_FLAG_ARMED))
+                       custom_mode=int(hb.custom_mode), armed=bool(hb.base_mode & MAV_MODE_FLAG_SAFETY_ARMED))
 
 
 class PymavlinkSession:
@@ -553,8 +704,8 @@ class PymavlinkSession:
         return wait_heartbeat(self.channel, timeout, self.label)
 
     def upload(self, items: list[MissionItem], mission_type: int = 0,
-               progress: Callable[[int, int], None] | None = None) -> None:
-        self.client.upload(items, mission_type, progress)
+               progress: Callable[[int, int], None] | None = None) -> TransferStats:
+        return self.client.upload(items, mission_type, progress)
 
     def download(self, mission_type: int = 0,
                  progress: Callable[[int, int], None] | None = None) -> list[MissionItem]:
@@ -570,7 +721,8 @@ class PymavlinkSession:
         """The vehicle's home (lat, lon deg, alt AMSL m) from HOME_POSITION, requested if not seen."""
         if "HOME_POSITION" not in self.channel.latest:
             try:
-                self.client.command(MAV_CMD_REQUEST_MESSAGE, 242, timeout=timeout / 3)
+                self.client.command(MAV_CMD_REQUEST_MESSAGE, MAVLINK_MSG_ID_HOME_POSITION,
+                                    timeout=timeout / 3)
             except CommandError:
                 return None
             self.channel.wait_for(lambda: "HOME_POSITION" in self.channel.latest, timeout)
@@ -586,7 +738,7 @@ class PymavlinkSession:
 
     def is_armed(self) -> bool:
         hb = self.channel.latest.get("HEARTBEAT")
-        return bool(hb is not None and hb.base_mode & MODE_FLAG_ARMED)
+        return bool(hb is not None and hb.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
 
     def arm(self, timeout: float) -> None:
         """Arm, retrying refusals (ArduPlane refuses for a while after boot) until `timeout`."""
@@ -601,10 +753,10 @@ class PymavlinkSession:
                                    MAV_CMD_COMPONENT_ARM_DISARM, result)
             time.sleep(0.5)
 
-    def start(self, autopilot: str) -> int:
+    def start(self, name: str) -> int:
         """Switch to the mission now: AUTO mode on ArduPilot, MAV_CMD_MISSION_START otherwise."""
-        if autopilot == "ardupilot":
-            return self.client.command(MAV_CMD_DO_SET_MODE, 1, ARDUPLANE_AUTO)
+        if autopilot(name) is ARDUPILOT:  # DO_SET_MODE: base mode flag 1 (custom), custom mode AUTO
+            return self.client.command(MAV_CMD_DO_SET_MODE, 1, PLANE_MODE_AUTO)
         return self.client.command(MAV_CMD_MISSION_START, 0, 0)
 
     def close(self) -> None:

@@ -29,6 +29,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from rendezvous.mav.dialect import autopilot as autopilot_named
 from rendezvous.mav.gcs.compare import compare_missions
 from rendezvous.mav.gcs.transfer import CommandError, MissionTimeout, TransferTiming, VerifyError
 from rendezvous.mav.gcs.vehicles import Vehicle
@@ -64,6 +65,7 @@ class VehicleReport:
     items: int = 0
     fence_items: int = 0
     attempts: int = 0
+    restarts: int = 0  # transfers the vehicle gave up and the client started again
     connect_s: float = 0.0
     upload_s: float = 0.0
     verify_s: float = 0.0
@@ -126,8 +128,11 @@ def upload_verified(session: Any, items: list[MissionItem], mission_type: int, a
         try:
             report.stage = "upload" if mission_type == MISSION_TYPE_MISSION else "fence"
             t0 = time.monotonic()
-            session.upload(items, mission_type, progress=show)
+            stats = session.upload(items, mission_type, progress=show)
             t1 = time.monotonic()
+            report.restarts += int(getattr(stats, "restarts", 0) or 0)
+            for key in ("resends", "sent_ahead", "cancelled"):
+                report.extra[key] = report.extra.get(key, 0) + int(getattr(stats, key, 0) or 0)
             report.upload_s += t1 - t0
             report.stage = "verify"
             got = session.download(mission_type, progress=lambda d, t: show(d, t, "verify"))
@@ -177,7 +182,7 @@ def _session(link: Any, vehicle: Vehicle, backend: str, timing: TransferTiming |
 
 
 def _first_item(autopilot: str, items: list[MissionItem]) -> int:
-    return 1 if autopilot == "ardupilot" and len(items) > 1 else 0
+    return 1 if autopilot_named(autopilot).home_at_seq0 and len(items) > 1 else 0
 
 
 def _run_vehicle(job: UploadJob, session: Any, report: VehicleReport, *, autopilot: str | None, fence: bool,

@@ -82,7 +82,10 @@ def test_tuples_are_accepted_by_the_writer(tmp_path):
     ('[[vehicles]]\nuav = 1\nconnection = "udpin:127.0.0.1:9"\nsystem_id = 1\n'
      '[[vehicles]]\nuav = 2\nconnection = "udpin:localhost:9"\nsystem_id = 1\n',
      "vehicles[1].system_id", "need different system ids"),
-    ('vehicle = []\n', "vehicles", "missing"),
+    ('vehicle = []\n', "vehicle", "unknown key 'vehicle' (did you mean 'vehicles'?)"),
+    ('name = "x"\n', "vehicles", "missing"),
+    ('[[vehicles]]\nuav = 1\nconection = "udpout:127.0.0.1:1"\nsystem_id = 1\n',
+     "vehicles[0].conection", "unknown key 'conection' (did you mean 'connection'?)"),
     ('[[vehicles]]\nuav = "one"\nconnection = "udpout:127.0.0.1:1"\nsystem_id = 1\n',
      "vehicles[0].uav", "expected an integer"),
 ])
@@ -101,3 +104,10 @@ def test_unreadable_files(tmp_path):
         load_vehicles(write(tmp_path, "[[vehicles]\nuav = 1\n"))
     with pytest.raises(VehiclesError, match="no vehicles"):
         load_vehicles(write(tmp_path, "vehicles = []\n"))
+
+
+def test_a_byte_order_mark_is_accepted(tmp_path):
+    p = tmp_path / "vehicles.toml"
+    p.write_bytes(b"\xef\xbb\xbf" + b'[[vehicles]]\nuav = 1\nconnection = "udpout:127.0.0.1:14560"\n'
+                  b"system_id = 1\n")
+    assert [v.uav for v in load_vehicles(p)] == [1]
