@@ -25,13 +25,15 @@ from rendezvous.mav.missions.formats import (
 
 
 def load_exportable_plan(path: str | Path, force: bool = False) -> Any:
-    """`load_plan` (a folder means its plan.json) and `check_exportable`, as the verbs need."""
+    """`load_plan` (a folder means its plan.json) and `check_exportable`, as the verbs need: with
+    `force`, the reasons it would have been refused are printed on stderr."""
     from rendezvous.planner.plan_io import load_plan
 
     p = Path(path)
     p = p / "plan.json" if p.is_dir() else p
     plan = load_plan(p)
-    check_exportable(plan, force, p)
+    for reason in check_exportable(plan, force, p):
+        print(f"rendezvous: warning: {p}: {reason} (--force: used anyway)", file=sys.stderr)
     return plan
 
 
@@ -39,8 +41,8 @@ def check_exportable(plan: Any, force: bool = False, source: str | Path | None =
     """Refuse a plan that is not converged or that fails its integrity re-check against its own
     scenario (`rendezvous.planner.integrity.plan_faults`: dynamics re-integrated, separation,
     obstacles, zone, formation, bounds, start states): `PlanError` naming the first fault (UAV,
-    time, constraint). With `force` nothing is refused, but every reason is printed on stderr and
-    returned."""
+    time, constraint). With `force` nothing is refused: the reasons are returned, for the caller to
+    say."""
     from rendezvous.planner.integrity import plan_faults
 
     src = source or "plan"
@@ -56,8 +58,6 @@ def check_exportable(plan: Any, force: bool = False, source: str | Path | None =
     if reasons and not force:
         key, _, message = reasons[0].partition(": ")
         raise PlanError(src, key, message + "; use --force to export it anyway")
-    for reason in reasons:
-        print(f"rendezvous: warning: {src}: {reason} (--force: used anyway)", file=sys.stderr)
     return reasons
 
 

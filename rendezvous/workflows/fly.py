@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 import os
 import shutil
+import sys
 import time
 import uuid
 from dataclasses import dataclass, field
@@ -191,7 +192,9 @@ def fly(scenario: Scenario, out: str | Path, plan: Plan | None = None, plan_opti
         source = str(plan_source or "plan")
     from rendezvous.workflows.export import check_exportable
 
-    check_exportable(plan, o.force, source)
+    for reason in check_exportable(plan, o.force, source):
+        warnings.append(f"{source}: {reason} (--force: flown anyway)")
+        print(f"rendezvous: warning: {warnings[-1]}", file=sys.stderr)  # even when quiet
     wall["plan_s"] = time.perf_counter() - t_start
 
     parent = out.parent

@@ -529,5 +529,6 @@ def test_export_checks_its_output_folder_before_any_work(plan, tmp_path, run_cli
 
     monkeypatch.setattr(rendezvous.workflows.export, "mission_file_text", full)
     code, _, err = run_cli("export", src, "--out", good, "--format", "wpl", "--force", "--no-plot")
-    assert code == 2 and "No space left on device" in err and str(good) in err and err.count("\n") == 1
+    assert code == 2 and "No space left on device" in err and str(good) in err
+    assert err.count("rendezvous: error") == 1 and "Traceback" not in err  # (--force's warnings aside)
     assert {p.name: p.read_bytes() for p in good.iterdir()} == before

@@ -278,6 +278,7 @@ def test_ctrl_c_while_exporting_leaves_the_earlier_result(tmp_path, plan_and_pat
 
     monkeypatch.setattr(rendezvous.workflows.export, "mission_file_text", interrupted)
     code, _, err = run_cli("export", path, "--out", out, "--force", "--no-plot", "--format", "wpl")
-    assert code == 130 and err == "rendezvous: interrupted\n"
+    assert code == 130 and err.endswith("rendezvous: interrupted\n")  # after --force's warnings
+    assert "Traceback" not in err and err.count("rendezvous: error") == 0
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     assert [p.name for p in tmp_path.iterdir()] == ["out"]
