@@ -1,0 +1,90 @@
+"""PX4 SITL (fixed-wing SIH) as a real second autopilot: ports per instance, `rendezvous upload
+--autopilot px4` verified by download, the fleet's start/stop. Needs $RENDEZVOUS_PX4 (a PX4
+px4_sitl_default build folder or a .tgz of it); without it every test here skips and says why."""
+
+from __future__ import annotations
+
+import os
+import tomllib
+from pathlib import Path
+
+import pytest
+from rendezvous.mav.gcs.compare import compare_missions
+from rendezvous.mav.missions.build import build_mission
+from rendezvous.planner.assignment import assign
+from rendezvous.planner.guess import guess_plan
+from rendezvous.planner.plan_io import save_plan
+from rendezvous.planner.scenario import scenario_from_dict
+from rendezvous.sim.px4 import PX4_ENV, Px4Fleet, Px4Ports, resolve_runtime
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _runtime() -> str:
+    value = os.environ.get(PX4_ENV)
+    if not value:
+        pytest.skip(f"{PX4_ENV} is not set (a PX4 px4_sitl_default build folder or a .tgz of it)")
+    if not Path(value).exists():
+        pytest.skip(f"{PX4_ENV}={value} does not exist")
+    return value
+
+
+def one_uav_scenario(uav: int = 1):
+    """The paper V J3Cub scenario reduced to one UAV (a formation of one)."""
+    d = tomllib.loads((ROOT / "configs" / "paper-v-j3cub.toml").read_text())
+    d["uavs"] = [u for u in d["uavs"] if u["id"] == uav]
+    d["formation"] = {"shape": "custom", "offsets": [[0.0, 0.0]]}
+    d["name"] = f"paper-v-j3cub-uav{uav}"
+    return scenario_from_dict(d, "<one UAV of paper-v-j3cub>")
+
+
+def test_instance_ports_follow_px4_rc_mavlink():
+    p = Px4Ports(3)
+    assert (p.gcs, p.onboard, p.onboard_remote) == (18573, 14583, 14543)
+    assert p.connection == "udpin:127.0.0.1:18673" and p.control == "udpin:127.0.0.1:14543"
+    assert p.listening == (18573, 14583, 14283, 13033, 19453)
+
+
+def test_missing_runtime_is_one_line(tmp_path, monkeypatch):
+    from rendezvous.infra.errors import InputError
+
+    monkeypatch.delenv(PX4_ENV, raising=False)
+    with pytest.raises(InputError, match="RENDEZVOUS_PX4"):
+        resolve_runtime(None)
+    with pytest.raises(InputError, match="no such file"):
+        resolve_runtime(tmp_path / "nothing.tgz")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(InputError, match="bin/px4"):
+        resolve_runtime(tmp_path / "empty")
+
+
+def test_upload_to_px4_sitl_verifies_by_download(tmp_path, run_cli):
+    runtime = _runtime()
+    scenario = one_uav_scenario()
+    plan = guess_plan(scenario, assign(scenario))
+    save_plan(plan, tmp_path / "plan.json")
+    with Px4Fleet(scenario, runtime, max_seconds=120) as fleet:
+        (uav, connection, system_id), = fleet.connections
+        assert (uav, system_id) == (1, 1) and connection.startswith("udpin:127.0.0.1:1867")
+        fleet.write_vehicles(tmp_path / "vehicles.toml")
+        assert 'autopilot = "px4"' in (tmp_path / "vehicles.toml").read_text()
+        code, out, err = run_cli("upload", tmp_path / "plan.json", "--vehicles", tmp_path / "vehicles.toml",
+                                 "--autopilot", "px4", "--force", "--quiet")
+        assert code == 0, err
+        assert "1 missions uploaded and verified" in out
+        row = out.splitlines()[1].split()
+        assert row[:2] == ["1", "px4"] and row[-1] == "ok"
+
+        qgc = tmp_path / "held.json"
+        code, out, err = run_cli("download", "--vehicles", tmp_path / "vehicles.toml", "--uav", 1,
+                                 "--format", "json", "--out", qgc)
+        assert code == 0, err
+        from rendezvous.mav.missions.formats import read_mission_file
+
+        held = read_mission_file(qgc).items
+        sent = build_mission(plan, 1, autopilot="px4")
+        assert len(held) == len(sent) > 100
+        assert compare_missions(sent, held, "px4") == []
+        assert held[0].current == 1  # PX4 reports item 0 as current
+        process = fleet.instances[1].process
+    assert process is not None and process.poll() is not None  # stopped by the fleet
