@@ -184,7 +184,7 @@ class Px4Instance:
         rootfs.mkdir(parents=True, exist_ok=True)
         env = {k: v for k, v in os.environ.items() if not k.startswith("PX4_")}
         env.update(PX4_SIM_MODEL="sihsim_airplane", PX4_SIMULATOR="sihsim",
-                   PX4_SYS_AUTOSTART=str(AIRFRAME), PX4_PARAM_SDLOG_MODE="-1")
+                   PX4_SYS_AUTOSTART=str(AIRFRAME), PX4_PARAM_SDLOG_MODE="-1", PX4_PARAM_SDLOG_BACKEND="0")
         env.update({f"PX4_PARAM_{k}": _param_text(v) for k, v in self.params.items()})
         cmd = [str(self.root / "bin" / "px4"), "-i", str(self.ports.instance),
                "-d", str((self.root / "etc").resolve()), "-w", str(rootfs.resolve())]
