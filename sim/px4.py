@@ -16,7 +16,6 @@ each aircraft, takes it off and sends it to hold (loiter) over its scenario star
 
 from __future__ import annotations
 
-import math
 import os
 import shutil
 import signal
@@ -164,8 +163,10 @@ class Px4Instance:
     """One PX4 SITL process (`bin/px4 -i N`), its working folder and its console log."""
 
     def __init__(self, runtime: Path, instance: int, workdir: Path,
-                 params: Mapping[str, float | int] | None = None, max_seconds: float | None = None) -> None:
+                 params: Mapping[str, float | int] | None = None, max_seconds: float | None = None,
+                 speed: float = 1.0) -> None:
         self.runtime = runtime
+        self.speed = speed
         self.ports = Px4Ports(instance)
         self.workdir = workdir
         self.params = dict(params or {})
@@ -186,6 +187,8 @@ class Px4Instance:
         env.update(PX4_SIM_MODEL="sihsim_airplane", PX4_SIMULATOR="sihsim",
                    PX4_SYS_AUTOSTART=str(AIRFRAME), PX4_PARAM_SDLOG_MODE="-1", PX4_PARAM_SDLOG_BACKEND="0")
         env.update({f"PX4_PARAM_{k}": _param_text(v) for k, v in self.params.items()})
+        if self.speed != 1.0:
+            env["PX4_SIM_SPEED_FACTOR"] = f"{self.speed:g}"  # SIH runs lockstep at this factor
         cmd = [str(self.root / "bin" / "px4"), "-i", str(self.ports.instance),
                "-d", str((self.root / "etc").resolve()), "-w", str(rootfs.resolve())]
         with open(self.console, "wb") as out:
@@ -247,8 +250,9 @@ class Px4Fleet:
     def __init__(self, scenario: Any, runtime: str | Path | None = None, *,
                  params: Mapping[str, float | int] | None = None, first_instance: int = 0,
                  workdir: str | Path | None = None, max_seconds: float | None = None,
-                 uav_ids: list[int] | None = None) -> None:
+                 uav_ids: list[int] | None = None, speed: float = 1.0) -> None:
         self.scenario = scenario
+        self.speed = speed
         self.runtime = resolve_runtime(runtime)
         self.params = dict(params or {})
         self.first_instance = first_instance
@@ -257,6 +261,7 @@ class Px4Fleet:
         self._tmp: tempfile.TemporaryDirectory[str] | None = None
         self.workdir = Path(workdir) if workdir is not None else None
         self.instances: dict[int, Px4Instance] = {}
+        self.controls: dict[int, Any] = {}  # uav -> rendezvous.sim.px4control.Px4Control
 
     # -- start / stop -------------------------------------------------------------------------
     def start(self, timeout: float = 60.0) -> Px4Fleet:
@@ -274,11 +279,12 @@ class Px4Fleet:
                                    f"{MAX_INSTANCES - 1} busy)")
                 params = {**origin_params(self.scenario), **self.params, "MAV_SYS_ID": uav}
                 inst = Px4Instance(self.runtime, instance, self.workdir / f"uav{uav}", params,
-                                   self.max_seconds)
+                                   self.max_seconds, self.speed)
                 inst.start()
                 self.instances[uav] = inst
                 instance += 1
             self.wait_ready(timeout)
+            self._open_controls(timeout)
         except BaseException:
             self.close()
             raise
@@ -298,7 +304,27 @@ class Px4Fleet:
                 raise Px4Error(f"UAVs {sorted(waiting)}: PX4 not ready for takeoff within {timeout:g} s")
             time.sleep(0.2)
 
+    def _open_controls(self, timeout: float) -> None:
+        from rendezvous.sim.px4control import Px4Control
+
+        for uav, inst in self.instances.items():
+            self.controls[uav] = Px4Control(inst.ports.control, uav)
+        for uav, control in self.controls.items():
+            if not control.wait_heartbeat(timeout):
+                raise Px4Error(f"UAV {uav}: no HEARTBEAT on {self.instances[uav].ports.control} "
+                               f"within {timeout:g} s")
+
+    def takeoff_and_hold(self, timeout: float = 300.0, progress: Any = None) -> list[Any]:
+        """Take every aircraft off and hold it over its scenario start (rendezvous.sim.px4hold);
+        the last `HoldState` of each."""
+        from rendezvous.sim.px4hold import hold_fleet_at_starts
+
+        return hold_fleet_at_starts(self, timeout=timeout, progress=progress)
+
     def close(self) -> None:
+        for control in self.controls.values():
+            control.close()
+        self.controls.clear()
         for inst in self.instances.values():
             inst.stop()
         if self._tmp is not None:
@@ -326,12 +352,3 @@ class Px4Fleet:
         vehicles = [Vehicle(uav=uav, connection=c, link=parse_link(c, None, "connection"), system_id=s,
                             autopilot="px4") for uav, c, s in self.connections]
         save_vehicles(path, vehicles, comment=f"PX4 SITL fleet (SIH airplane) of {self.scenario.name}")
-
-
-def start_distance(scenario: Any, uav: int, lat: float, lon: float) -> float:
-    """Horizontal distance (m) from (lat, lon) to the UAV's scenario start (flat-earth)."""
-    from rendezvous.mav.missions.geodesy import geodetic_to_local, home_of
-
-    u = next(u for u in scenario.uavs if u.id == uav)
-    x, y, _ = geodetic_to_local([lat], [lon], [scenario.origin.alt], home_of(scenario.origin))
-    return math.hypot(float(x[0]) - u.position[0], float(y[0]) - u.position[1])

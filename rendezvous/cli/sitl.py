@@ -3,6 +3,7 @@
     rendezvous sitl SCENARIO.toml [--base-port 14560] [--speed 1] [--vehicles FILE]
                     [--hold] [--duration S] [--wind N E] [--turbulence S]
                     [--autopilot ardupilot|px4|generic] [--log FILE.csv]
+                    [--backend jsbsim|px4] [--px4 PATH]
 
 Starts the fleet (one JSBSim aircraft per UAV, trimmed at its initial state, each behind its own
 MAVLink endpoint: vehicle k on UDP 127.0.0.1:(base port + k - 1), system id = UAV id), prints
@@ -11,6 +12,7 @@ each vehicle's connection string, writes the matching vehicles file (rendezvous.
 or --duration simulated seconds. With --hold the clock stays at t = 0 until every vehicle has
 been started. --log writes the flight log (flight.csv columns) and a picture of it when it stops.
 Bad input (scenario, a port in use) is one line and exit status 2.
+--backend px4 runs one PX4 SITL per UAV instead (rendezvous.cli.sitl_px4).
 """
 
 from __future__ import annotations
@@ -46,6 +48,11 @@ def register(sub: Any, bench: Any) -> None:
                    help="what the vehicles announce (default ardupilot: ArduPlane modes)")
     p.add_argument("--log", type=Path, default=None, metavar="FILE.csv",
                    help="write the flight log (flight.csv columns) and a picture (FILE.png) when it stops")
+    p.add_argument("--backend", choices=("jsbsim", "px4"), default="jsbsim",
+                   help="jsbsim: our JSBSim aircraft (default); px4: one PX4 SITL (SIH airplane) per UAV")
+    p.add_argument("--px4", default=None, metavar="PATH",
+                   help="with --backend px4: a PX4 px4_sitl_default build folder or a .tgz of it "
+                        "(default: $RENDEZVOUS_PX4)")
     p.set_defaults(func=cmd_sitl)
 
     b = bench.add_parser("sitl", help="real-time factor of 7 aircraft flying 80 s with MAVLink serviced")
@@ -65,6 +72,10 @@ def cmd_sitl(args: argparse.Namespace) -> int:
     from rendezvous.sim.fleet import Fleet, FleetOptions
 
     scenario = load_scenario(args.scenario)
+    if getattr(args, "backend", "jsbsim") == "px4":
+        from rendezvous.cli.sitl_px4 import run_px4_fleet
+
+        return run_px4_fleet(args, scenario)
     if args.turbulence is not None and args.turbulence > 7:
         raise InputError(None, "--turbulence", f"expected a severity 0..7, got {args.turbulence:g}")
     last = args.base_port + scenario.n - 1

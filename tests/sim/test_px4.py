@@ -88,3 +88,56 @@ def test_upload_to_px4_sitl_verifies_by_download(tmp_path, run_cli):
         assert held[0].current == 1  # PX4 reports item 0 as current
         process = fleet.instances[1].process
     assert process is not None and process.poll() is not None  # stopped by the fleet
+
+
+def two_uav_scenario_toml(tmp_path) -> Path:
+    """A twin of paper-v-j3cub with two UAVs starting 500 m north of home (the SIH runway) at
+    60 and 80 m, speeds the SIH airplane flies (10..20 m/s)."""
+    text = (ROOT / "configs" / "paper-v-j3cub.toml").read_text()
+    head = text[: text.index("[[uavs]]")].replace('name = "paper-v-j3cub"', 'name = "px4-twin-two"')
+    head = head.replace("altitude = [200.0, 800.0]", "altitude = [20.0, 800.0]")
+    head = head.replace("speed = [20.0, 40.0]", "speed = [10.0, 40.0]")
+    head = head.replace('shape = "V"', 'shape = "custom"\noffsets = [[0.0, 0.0], [-90.0, -60.0]]')
+    head = head.replace("spacing = [90.0, 60.0]", "")
+    uavs = "".join(f"[[uavs]]\nid = {i}\nposition = [500.0, {e}, {h}]\nspeed = 15.0\ncourse = 0.0\n"
+                   "flight_path_angle = 0.0\n\n" for i, e, h in ((1, 0.0, 60.0), (2, 300.0, 80.0)))
+    p = tmp_path / "px4-twin-two.toml"
+    p.write_text(head + uavs + text[text.index("[sim]"):])
+    return p
+
+
+def test_sitl_px4_without_runtime_is_one_line(tmp_path, run_cli, monkeypatch):
+    monkeypatch.delenv(PX4_ENV, raising=False)
+    scenario = two_uav_scenario_toml(tmp_path)
+    code, out, err = run_cli("sitl", scenario, "--backend", "px4", "--vehicles", tmp_path / "v.toml")
+    assert code == 2 and err.count("\n") == 1 and "RENDEZVOUS_PX4" in err
+    assert not (tmp_path / "v.toml").exists()
+    code, out, err = run_cli("sitl", scenario, "--backend", "px4", "--px4", tmp_path / "none.tgz")
+    assert code == 2 and "none.tgz" in err and "no such file" in err
+
+
+@pytest.mark.slow
+def test_sitl_px4_fleet_takes_off_towards_the_starts_and_stops(tmp_path, run_cli):
+    runtime = _runtime()
+    scenario = two_uav_scenario_toml(tmp_path)
+    vehicles = tmp_path / "vehicles.toml"
+    code, out, err = run_cli("sitl", scenario, "--backend", "px4", "--px4", runtime, "--vehicles", vehicles,
+                             "--duration", "40")
+    assert code == 0, err
+    from rendezvous.mav.gcs.vehicles import load_vehicles
+
+    vs = load_vehicles(vehicles)
+    assert [(v.uav, v.system_id, v.autopilot) for v in vs] == [(1, 1, "px4"), (2, 2, "px4")]
+    assert all(v.connection.startswith("udpin:127.0.0.1:1867") for v in vs)
+    lines = [ln for ln in out.splitlines() if ln.strip().startswith("UAV ") and "from its start" in ln]
+    first = {int(ln.split()[1].rstrip(":")): ln for ln in lines[:2]}
+    last = {int(ln.split()[1].rstrip(":")): ln for ln in lines[-2:]}
+    for uav in (1, 2):
+        d0 = float(first[uav].split(",")[1].split()[0])
+        d1 = float(last[uav].split(",")[1].split()[0])
+        assert "armed" in last[uav] and d1 < d0 - 150, (first[uav], last[uav])  # flew towards its start
+    assert "every PX4 stopped" in out
+    import subprocess
+
+    assert "rendezvous-px4-" not in subprocess.run(["ps", "-eo", "args"], capture_output=True,
+                                                     text=True).stdout  # nothing left running
