@@ -4,6 +4,7 @@
                       [--autopilot ardupilot|px4|generic] [--fence] [--fence-zone] [--start]
                       [--timeout S] [--signing-key-file F | --signing-key-env VAR]
                       [--altitude relative|amsl] [--max-error M] [--force]
+                      [--px4-landing pattern|param]
     rendezvous download (--vehicles vehicles.toml --uav ID | --connection STR --system-id N)
                         --format qgc|wpl|json --out FILE [--fence] [--backend ...] [--timeout S]
                         [--autopilot ...] [--signing-key-file F | --signing-key-env VAR]
@@ -16,7 +17,9 @@ vehicle and exits 1 naming each vehicle that failed and why (0 when all succeede
 writes what one vehicle holds (mission, and fence with --fence) with the export writers
 (`rendezvous.mav.missions.formats`). Bad input (plan, vehicles file, key) is one line and exit status 2;
 the signing
-key is never printed.
+key is never printed. --px4-landing makes the missions of PX4 vehicles ones PX4 will fly
+(`rendezvous.mav.missions.px4`, with the vehicle's FW_AIRSPD_* and MIS_TKO_LAND_REQ read first;
+`param` also sets MIS_TKO_LAND_REQ = 0 on the vehicle) and prints what it changed.
 """
 
 from __future__ import annotations
@@ -56,6 +59,9 @@ def register(sub: Any, bench: Any) -> None:
                    help="drop nodes while the cross-track error stays within M metres")
     p.add_argument("--force", action="store_true", help="upload a plan that is not converged")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument("--px4-landing", choices=("pattern", "param"), default=None,
+                   help="PX4 vehicles: append a landing pattern, or set MIS_TKO_LAND_REQ = 0 (the operator's "
+                        "choice); speed items clamped into the vehicle's FW_AIRSPD_MIN..MAX")
     _signing_args(p)
     p.set_defaults(func=cmd_upload)
 
@@ -137,13 +143,17 @@ def cmd_upload(args: argparse.Namespace) -> int:
         raise PlanError(path, "uavs", str(exc)) from None
     cache: dict[tuple[int, str], Any] = {}
     lock = threading.Lock()
+    px4 = _px4_rules(args, plan, vehicles, signing) if getattr(args, "px4_landing", None) else {}
 
     def builder(uav: int) -> Any:
         def build(autopilot: str) -> Missions:
             with lock:
                 if (uav, autopilot) not in cache:
                     options = replace(base, autopilot=autopilot)
-                    cache[(uav, autopilot)] = timed_mission(plan, uav, options).items
+                    items = timed_mission(plan, uav, options).items
+                    if autopilot == "px4" and uav in px4:
+                        items = px4[uav](items)
+                    cache[(uav, autopilot)] = items
                 return Missions(mission=cache[(uav, autopilot)], fence=fence)
         return build
 
@@ -185,6 +195,48 @@ def cmd_upload(args: argparse.Namespace) -> int:
     what = "uploaded, verified and started" if args.start else "uploaded and verified"
     print(f"{len(reports)} missions {what}")
     return 0
+
+
+def _px4_rules(args: argparse.Namespace, plan: Any, vehicles: list[Any], signing: Any) -> dict[int, Any]:
+    """Per PX4 vehicle (autopilot px4 by --autopilot or the vehicles file): its parameters read,
+    MIS_TKO_LAND_REQ set with --px4-landing param, and the mission adapter; notes printed."""
+    from rendezvous.mav.gcs.px4params import read_px4_params, set_px4_param
+    from rendezvous.mav.gcs.transfer import DiscoveryError
+    from rendezvous.mav.missions.px4 import px4_mission
+
+    rules: dict[int, Any] = {}
+    for v in vehicles:
+        if (args.autopilot or v.autopilot) != "px4" or v.uav not in {t.id for t in plan.trajectories}:
+            continue
+        try:
+            params = read_px4_params(v, args.timeout, signing)
+        except (DiscoveryError, OSError) as exc:
+            print(f"rendezvous: {v.label}: cannot read its PX4 parameters: {exc}", file=sys.stderr)
+            continue
+        try:
+            sample = px4_mission(timed_mission_items(plan, v.uav, args), params, args.px4_landing,
+                                 plan.scenario.final.course)
+        except ValueError as exc:
+            print(f"rendezvous: {v.label}: {exc}", file=sys.stderr)
+            continue
+        for name, value in sample.param_changes.items():
+            ok = set_px4_param(v, name, value, args.timeout, signing)
+            print(f"UAV {v.uav}: set {name} = {value} on the vehicle" + ("" if ok else " (NOT confirmed)"))
+        for note in sample.notes:
+            print(f"UAV {v.uav}: {note}")
+
+        def adapt(items: list[Any], params: Any = params) -> list[Any]:
+            return px4_mission(items, params, args.px4_landing, plan.scenario.final.course).items
+
+        rules[v.uav] = adapt
+    return rules
+
+
+def timed_mission_items(plan: Any, uav: int, args: argparse.Namespace) -> list[Any]:
+    from rendezvous.mav.missions.build import MissionOptions, timed_mission
+
+    options = MissionOptions(autopilot="px4", altitude=args.altitude, max_error=args.max_error)
+    return timed_mission(plan, uav, options).items
 
 
 def _download_target(args: argparse.Namespace) -> Any:

@@ -96,45 +96,38 @@ def _mission_state(control, wait: float = 3.0) -> int:
     return control.snapshot().mission_state
 
 
-def test_real_px4_rejects_without_landing_and_accepts_the_pattern(plan):
-    from rendezvous.mav.gcs.protocol import MavlinkLink, PymavlinkSession
-    from rendezvous.mav.links import parse_link
+def test_real_px4_rejects_without_landing_and_accepts_pattern_or_parameter(plan, tmp_path, run_cli):
+    from rendezvous.planner.plan_io import save_plan
     from rendezvous.sim.px4 import PX4_ENV, Px4Fleet
-    from rendezvous.sim.px4control import Px4Control
 
     runtime = os.environ.get(PX4_ENV)
     if not runtime or not Path(runtime).exists():
         pytest.skip(f"{PX4_ENV} is not set or missing (a PX4 px4_sitl_default build folder or a .tgz of it)")
-    items = build_mission(plan, 1, autopilot="px4")
+    save_plan(plan, tmp_path / "plan.json")
+    vehicles = tmp_path / "vehicles.toml"
+    upload = ("upload", tmp_path / "plan.json", "--vehicles", vehicles, "--force", "--quiet")
     with Px4Fleet(plan.scenario, runtime, max_seconds=120) as fleet:
-        inst = fleet.instances[1]
-        with Px4Control(inst.ports.control, 1) as control:
-            assert control.wait_heartbeat(20)
-            params = Px4Params.from_values({n: control.param(n) for n in Px4Params.NAMES.values()})
-            assert (params.airspeed_min, params.airspeed_trim, params.airspeed_max) == (10.0, 15.0, 20.0)
-            assert params.takeoff_land_req == 2
-            link = MavlinkLink(parse_link(inst.ports.connection)).open()
-            session = PymavlinkSession(link, 1)
-            try:
-                session.connect(10)
-                session.upload(items)
-                assert _mission_state(control) == 1  # our plain mission: not valid for PX4
-                t0 = time.monotonic()
-                assert control.command(300, 0, 0) == 2  # MISSION_START denied
-                time.sleep(0.5)
-                assert any("No valid mission" in t for t in control.texts_since(t0))
+        fleet.write_vehicles(vehicles)
+        control = fleet.controls[1]
+        code, out, err = run_cli(*upload)  # our plain px4 mission: stored, verified ...
+        assert code == 0, err
+        assert _mission_state(control) == 1  # ... but not valid for PX4 (MIS_TKO_LAND_REQ 2)
+        t0 = time.monotonic()
+        assert control.command(300, 0, 0) == 2  # MISSION_START denied
+        time.sleep(0.5)
+        assert any("No valid mission" in t for t in control.texts_since(t0))
 
-                adapted = px4_mission(items, params, course=plan.scenario.final.course)
-                session.upload(adapted.items)
-                assert _mission_state(control) == 2  # valid, not started
-                held = session.download()
-                assert [it.command for it in held] == [it.command for it in adapted.items]
+        code, out, err = run_cli(*upload, "--px4-landing", "pattern")
+        assert code == 0, err
+        assert "landing pattern appended" in out
+        assert "speed items clamped into FW_AIRSPD_MIN..MAX = 10..20" in out
+        assert "1 missions uploaded and verified" in out
+        assert _mission_state(control) == 2  # valid, not started
 
-                choice = px4_mission(items, params, landing="param")  # the operator's other choice
-                for name, value in choice.param_changes.items():
-                    assert control.set_param(name, value)
-                session.upload(choice.items)
-                assert _mission_state(control) == 2
-            finally:
-                session.close()
-                link.close()
+        code, out, err = run_cli(*upload)
+        assert code == 0 and _mission_state(control) == 1
+        code, out, err = run_cli(*upload, "--px4-landing", "param")  # the operator's other choice
+        assert code == 0, err
+        assert "UAV 1: set MIS_TKO_LAND_REQ = 0 on the vehicle\n" in out and "NOT" not in out
+        assert control.param("MIS_TKO_LAND_REQ") == 0
+        assert _mission_state(control) == 2
