@@ -89,10 +89,14 @@ def test_params_from_vehicle_values():
         Px4Params.from_values({"FW_AIRSPD_MIN": 20.0, "FW_AIRSPD_MAX": 10.0})
 
 
-def _mission_state(control, wait: float = 3.0) -> int:
+def _mission_state(control, expect: int, wait: float = 4.0) -> int:
     """MISSION_CURRENT.mission_state once PX4 has checked the new mission (1: no valid mission,
-    2: valid, not started)."""
-    time.sleep(wait)
+    2: valid, not started): `expect` as soon as it is reported, else what it is after `wait` s."""
+    end = time.monotonic() + wait
+    time.sleep(0.5)
+    while time.monotonic() < end and control.snapshot().mission_state != expect:
+        time.sleep(0.1)
+    time.sleep(0.3)  # and it stays there
     return control.snapshot().mission_state
 
 
@@ -111,7 +115,7 @@ def test_real_px4_rejects_without_landing_and_accepts_pattern_or_parameter(plan,
         control = fleet.controls[1]
         code, out, err = run_cli(*upload)  # our plain px4 mission: stored, verified ...
         assert code == 0, err
-        assert _mission_state(control) == 1  # ... but not valid for PX4 (MIS_TKO_LAND_REQ 2)
+        assert _mission_state(control, 1) == 1  # ... but not valid for PX4 (MIS_TKO_LAND_REQ 2)
         t0 = time.monotonic()
         assert control.command(300, 0, 0) == 2  # MISSION_START denied
         time.sleep(0.5)
@@ -122,12 +126,12 @@ def test_real_px4_rejects_without_landing_and_accepts_pattern_or_parameter(plan,
         assert "landing pattern appended" in out
         assert "speed items clamped into FW_AIRSPD_MIN..MAX = 10..20" in out
         assert "1 missions uploaded and verified" in out
-        assert _mission_state(control) == 2  # valid, not started
+        assert _mission_state(control, 2) == 2  # valid, not started
 
         code, out, err = run_cli(*upload)
-        assert code == 0 and _mission_state(control) == 1
+        assert code == 0 and _mission_state(control, 1) == 1
         code, out, err = run_cli(*upload, "--px4-landing", "param")  # the operator's other choice
         assert code == 0, err
         assert "UAV 1: set MIS_TKO_LAND_REQ = 0 on the vehicle\n" in out and "NOT" not in out
         assert control.param("MIS_TKO_LAND_REQ") == 0
-        assert _mission_state(control) == 2
+        assert _mission_state(control, 2) == 2

@@ -141,3 +141,38 @@ def test_sitl_px4_fleet_takes_off_towards_the_starts_and_stops(tmp_path, run_cli
 
     assert "rendezvous-px4-" not in subprocess.run(["ps", "-eo", "args"], capture_output=True,
                                                      text=True).stdout  # nothing left running
+
+
+def test_build_folder_runtime_and_instances_side_by_side(tmp_path):
+    """A px4_sitl_default build folder works like the .tgz (bin linked, etc copied per instance);
+    two instances get their own ports and answer on their own fixed ground-station address."""
+    import tarfile
+
+    from rendezvous.mav.gcs.protocol import MavlinkLink, PymavlinkSession
+    from rendezvous.mav.links import parse_link
+
+    runtime = Path(_runtime())
+    if runtime.is_file():
+        folder = tmp_path / "build"
+        with tarfile.open(runtime) as tar:
+            tar.extractall(folder, filter="tar")
+        assert (folder / "bin" / "px4-commander").is_symlink()  # the symlinks survive
+        runtime = folder
+    scenario = scenario_from_dict({**tomllib.loads((ROOT / "configs" / "paper-v-j3cub.toml").read_text()),
+                                   "name": "two"}, "<paper-v-j3cub>")
+    with Px4Fleet(scenario, runtime, uav_ids=[3, 5], max_seconds=60) as fleet:
+        ports = [inst.ports for inst in fleet.instances.values()]
+        assert ports[1].instance > ports[0].instance
+        assert [s for _, _, s in fleet.connections] == [3, 5]
+        for _uav, connection, system_id in fleet.connections:
+            link = MavlinkLink(parse_link(connection)).open()
+            session = PymavlinkSession(link, system_id)
+            try:
+                info = session.connect(10)
+                assert (info.system_id, info.autopilot, info.vehicle_type) == (system_id, 12, 1)
+            finally:
+                session.close()
+                link.close()
+        rc = fleet.instances[3].root / "etc" / "init.d-posix" / "px4-rc.mavlink"
+        assert "-o $((18670+px4_instance))" in rc.read_text()
+        assert not (runtime / "etc" / "init.d-posix" / "px4-rc.mavlink").read_text().count("18670")
