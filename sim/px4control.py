@@ -4,13 +4,12 @@ Used by the PX4 fleet (rendezvous.sim.px4) on each instance's onboard link to ta
 keep a ground station heard (PX4 counts a link without GCS HEARTBEATs as lost). A reader thread
 keeps the latest position, airspeed, mode, mission progress and status texts; `command` waits for
 the COMMAND_ACK of its command. PX4 sends integer parameters bytewise in the float field
-(`param` decodes them by their type).
+(`param` decodes them, rendezvous.mav.gcs.px4params).
 """
 
 from __future__ import annotations
 
 import math
-import struct
 import threading
 import time
 from collections.abc import Callable
@@ -18,6 +17,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from pymavlink import mavutil
+from rendezvous.mav.gcs.px4params import decode_param, encode_param
 
 MAV_TYPE_GCS = 6
 MAV_AUTOPILOT_INVALID = 8
@@ -25,7 +25,6 @@ MAV_RESULT_ACCEPTED = 0
 # PX4 custom_mode: main mode in byte 2, sub mode in byte 3
 PX4_MAIN_AUTO = 4
 PX4_AUTO_SUB = {2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND"}
-INT_PARAM_TYPES = (1, 2, 3, 4, 5, 6)  # MAV_PARAM_TYPE_UINT8 .. INT32
 
 
 def px4_mode(custom_mode: int) -> str:
@@ -119,10 +118,7 @@ class Px4Control:
             elif kind == "COMMAND_ACK":
                 self._acks[msg.command] = msg.result
             elif kind == "PARAM_VALUE":
-                value: float | int = msg.param_value
-                if msg.param_type in INT_PARAM_TYPES:
-                    value = struct.unpack("<i", struct.pack("<f", msg.param_value))[0]
-                self._params[msg.param_id] = value
+                self._params[msg.param_id] = decode_param(msg)
         if self.on_message is not None:
             self.on_message(msg)
 
@@ -183,8 +179,7 @@ class Px4Control:
     def set_param(self, name: str, value: float | int, timeout: float = 3.0) -> bool:
         """PARAM_SET (integers sent bytewise, as PX4 expects); True once PX4 reports the value."""
         is_int = isinstance(value, int)
-        wire = struct.unpack("<f", struct.pack("<i", value))[0] if is_int else float(value)
-        kind = 6 if is_int else 9  # MAV_PARAM_TYPE_INT32 / REAL32
+        wire, kind = encode_param(value)
         end = time.monotonic() + timeout
         with self._lock:
             self._params.pop(name, None)

@@ -22,10 +22,18 @@ MAV_PARAM_TYPE_INT32 = 6
 MAV_PARAM_TYPE_REAL32 = 9
 
 
-def _decode(msg: Any) -> float | int:
+def decode_param(msg: Any) -> float | int:
+    """A PARAM_VALUE's value: PX4 sends integers bytewise in the float field."""
     if msg.param_type in INT_TYPES:
         return struct.unpack("<i", struct.pack("<f", msg.param_value))[0]
     return float(msg.param_value)
+
+
+def encode_param(value: float | int) -> tuple[float, int]:
+    """(param_value, param_type) for PARAM_SET, integers bytewise as PX4 expects."""
+    if isinstance(value, int):
+        return struct.unpack("<f", struct.pack("<i", value))[0], MAV_PARAM_TYPE_INT32
+    return float(value), MAV_PARAM_TYPE_REAL32
 
 
 def _wait_value(channel: Any, name: str, timeout: float) -> float | int | None:
@@ -34,7 +42,7 @@ def _wait_value(channel: Any, name: str, timeout: float) -> float | int | None:
         return m is not None and m.param_id == name
 
     if channel.wait_for(got, timeout):
-        return _decode(channel.latest.pop("PARAM_VALUE"))
+        return decode_param(channel.latest.pop("PARAM_VALUE"))
     return None
 
 
@@ -71,8 +79,7 @@ def set_px4_param(vehicle: Any, name: str, value: float | int, timeout: float = 
     """PARAM_SET `name` = `value`; True once the vehicle reports that value."""
     ml = mavlink_module()
     is_int = isinstance(value, int)
-    wire = struct.unpack("<f", struct.pack("<i", value))[0] if is_int else float(value)
-    kind = MAV_PARAM_TYPE_INT32 if is_int else MAV_PARAM_TYPE_REAL32
+    wire, kind = encode_param(value)
     link = MavlinkLink(vehicle.link, signing=signing).open()
     try:
         channel = link.channel(vehicle.system_id, vehicle.component_id)
