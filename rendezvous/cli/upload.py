@@ -4,7 +4,6 @@
                       [--autopilot ardupilot|px4|generic] [--fence] [--fence-zone] [--start]
                       [--timeout S] [--signing-key-file F | --signing-key-env VAR]
                       [--altitude relative|amsl] [--max-error M] [--force]
-                      [--px4-landing pattern|param]
     rendezvous download (--vehicles vehicles.toml --uav ID | --connection STR --system-id N)
                         --format qgc|wpl|json --out FILE [--fence] [--backend ...] [--timeout S]
                         [--autopilot ...] [--signing-key-file F | --signing-key-env VAR]
@@ -17,9 +16,7 @@ vehicle and exits 1 naming each vehicle that failed and why (0 when all succeede
 writes what one vehicle holds (mission, and fence with --fence) with the export writers
 (`rendezvous.mav.missions.formats`). Bad input (plan, vehicles file, key) is one line and exit status 2;
 the signing
-key is never printed. --px4-landing makes the missions of PX4 vehicles ones PX4 will fly
-(`rendezvous.mav.missions.px4`, with the vehicle's FW_AIRSPD_* and MIS_TKO_LAND_REQ read first;
-`param` also sets MIS_TKO_LAND_REQ = 0 on the vehicle) and prints what it changed.
+key is never printed.
 """
 
 from __future__ import annotations
