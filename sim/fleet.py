@@ -4,7 +4,10 @@
 `[sim]`, started airborne and trimmed at the UAV's initial state, wind and turbulence set after
 trim, turbulence seeded from `[sim] seed` and the UAV id) and, unless `mavlink=False`, a
 `rendezvous.mav.vehicle.endpoint.VehicleEndpoint` for each: vehicle k (k = 1..N in scenario order) on UDP
-host:(base_port + k - 1) with system id = its UAV id. `step()` advances every aircraft by one
+host:(base_port + k - 1) with system id = its UAV id, streaming also to every ground station of
+`gcs` ((host, port) pairs: what `rendezvous sitl --gcs udp:HOST:PORT` gives, ArduPilot SITL's
+`--out`), so one listening ground station sees the whole fleet. With autopilot "ardupilot" the
+vehicles keep their own home as mission item 0, as ArduPilot does. `step()` advances every aircraft by one
 dt and then services MAVLink with the simulated time, so a client sees consistent time and
 telemetry rates are in simulated time. `run()` steps in real time (times `speed`) or as fast as
 possible (`speed=None`), until a simulated time, a stop request or a wall-clock limit, or (with
@@ -49,7 +52,9 @@ AUTOPILOT_TYPES = {"ardupilot": MAV_AUTOPILOT_ARDUPILOTMEGA, "px4": MAV_AUTOPILO
 # Telemetry in simulated time: modest rates keep a fast run fast (the endpoint's defaults are
 # for a real-time ground station).
 FAST_RATES = {"HEARTBEAT": 1.0, "SYS_STATUS": 0.5, "GLOBAL_POSITION_INT": 2.0, "ATTITUDE": 2.0,
-              "VFR_HUD": 1.0, "MISSION_CURRENT": 1.0, "HOME_POSITION": 0.2}
+              "VFR_HUD": 1.0, "MISSION_CURRENT": 1.0, "HOME_POSITION": 0.2, "GPS_RAW_INT": 0.5,
+              "EXTENDED_SYS_STATE": 0.2, "SYSTEM_TIME": 0.2, "BATTERY_STATUS": 0.2, "WIND": 0.2,
+              "NAV_CONTROLLER_OUTPUT": 0.5, "FENCE_STATUS": 0.2}
 HOLD_POLL = 0.01  # s of wall time between services while holding
 
 
@@ -71,6 +76,7 @@ class FleetOptions:
     # `finish_reached` has been reported reached (MISSION_ITEM_REACHED), run() returns "finished".
     finish_after: float | None = None
     finish_reached: tuple[tuple[int, int], ...] = ()
+    gcs: tuple[tuple[str, int], ...] = ()  # ground stations every vehicle streams to (--gcs)
 
 
 def speed_grid(scenario: Scenario) -> tuple[float, ...]:
@@ -126,13 +132,17 @@ class Fleet:
             raise ValueError(f"autopilot must be one of {tuple(AUTOPILOT_TYPES)}, got {o.autopilot!r}")
         self.dt = 1.0 / scenario.sim.rate
         self.vehicles = [build_vehicle(scenario, i, o.wind, o.turbulence) for i in range(scenario.n)]
+        home_item = o.autopilot == "ardupilot"
+        for v in self.vehicles:
+            v.home_item = home_item
         rates = o.rates if o.rates is not None else (FAST_RATES if o.speed is None else None)
         try:
             if o.mavlink:
                 for k, v in enumerate(self.vehicles):
                     self.endpoints.append(VehicleEndpoint(
                         v, system_id=v.uav_id, port=o.base_port + k if o.base_port else 0, host=o.host,
-                        autopilot=AUTOPILOT_TYPES[o.autopilot], rates=rates))
+                        autopilot=AUTOPILOT_TYPES[o.autopilot], rates=rates, outputs=list(o.gcs),
+                        home_item=home_item))
         except OSError:
             self.close()
             raise

@@ -22,7 +22,14 @@ Handled (addressed to our system id, component id or 0), for mission, fence and 
 - clear: MISSION_CLEAR_ALL (one type, or MAV_MISSION_TYPE_ALL) -> MISSION_ACK.
 
 With `legacy_requests` the server asks for items with the older MISSION_REQUEST, as ArduPlane
-does (to test ground stations against that behaviour).
+does (to test ground stations against that behaviour). MISSION_ITEM answers carry the float
+frames (GLOBAL_INT 5 -> GLOBAL 0, GLOBAL_RELATIVE_ALT_INT 6 -> 3, TERRAIN_ALT_INT 11 -> 10), as the
+message defines them; MISSION_ITEM_INT answers the integer ones.
+
+`prepare(mission_type, items) -> items` (optional) turns a complete upload into what is stored
+(ArduPilot keeps its own home as mission item 0). `on_guided(item, now) -> MAV_MISSION_RESULT`
+(optional) takes a MISSION_ITEM(_INT) with current = 2 that is not part of an upload: ArduPilot's
+guided "fly to" target, answered with MISSION_ACK.
 
 `on_change(mission_type, items, now)` is called whenever a stored list changes through the
 protocol (a complete upload, a clear). Stored lists are `rendezvous.mav.missions.items.MissionItem` lists.
@@ -34,6 +41,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from rendezvous.mav.links import mavlink_module
 from rendezvous.mav.missions.items import (
     MISSION_TYPE_FENCE,
@@ -43,26 +51,40 @@ from rendezvous.mav.missions.items import (
 )
 from rendezvous.mav.wire import item_float_msg, item_from_msg, item_int_msg
 
-MAV_MISSION_ACCEPTED = 0
-MAV_MISSION_ERROR = 1
-MAV_MISSION_UNSUPPORTED_FRAME = 2
-MAV_MISSION_UNSUPPORTED = 3
-MAV_MISSION_NO_SPACE = 4
-MAV_MISSION_INVALID = 5
-MAV_MISSION_INVALID_SEQUENCE = 13
-MAV_MISSION_DENIED = 14
-MAV_MISSION_OPERATION_CANCELLED = 15
-MISSION_TYPE_ALL = 255
+MAV_MISSION_ACCEPTED = mavlink2.MAV_MISSION_ACCEPTED
+MAV_MISSION_ERROR = mavlink2.MAV_MISSION_ERROR
+MAV_MISSION_UNSUPPORTED_FRAME = mavlink2.MAV_MISSION_UNSUPPORTED_FRAME
+MAV_MISSION_UNSUPPORTED = mavlink2.MAV_MISSION_UNSUPPORTED
+MAV_MISSION_NO_SPACE = mavlink2.MAV_MISSION_NO_SPACE
+MAV_MISSION_INVALID = mavlink2.MAV_MISSION_INVALID
+MAV_MISSION_INVALID_SEQUENCE = mavlink2.MAV_MISSION_INVALID_SEQUENCE
+MAV_MISSION_DENIED = mavlink2.MAV_MISSION_DENIED
+MAV_MISSION_OPERATION_CANCELLED = mavlink2.MAV_MISSION_OPERATION_CANCELLED
+MISSION_TYPE_ALL = mavlink2.MAV_MISSION_TYPE_ALL
 
-MISSION_FRAMES = frozenset({0, 2, 3, 5, 6, 10, 11})  # global frames and MAV_FRAME_MISSION
-FENCE_COMMANDS = frozenset({5001, 5002, 5003, 5004})
-RALLY_COMMANDS = frozenset({5100})
+# global frames and MAV_FRAME_MISSION
+MISSION_FRAMES = frozenset({mavlink2.MAV_FRAME_GLOBAL, mavlink2.MAV_FRAME_MISSION,
+                            mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink2.MAV_FRAME_GLOBAL_INT,
+                            mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink2.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+                            mavlink2.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT})
+# the MISSION_ITEM (float) frame of each integer frame
+FLOAT_FRAMES = {mavlink2.MAV_FRAME_GLOBAL_INT: mavlink2.MAV_FRAME_GLOBAL,
+                mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                mavlink2.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: mavlink2.MAV_FRAME_GLOBAL_TERRAIN_ALT}
+FENCE_COMMANDS = frozenset({mavlink2.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+                            mavlink2.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION,
+                            mavlink2.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
+                            mavlink2.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION})
+RALLY_COMMANDS = frozenset({mavlink2.MAV_CMD_NAV_RALLY_POINT})
+GUIDED_CURRENT = 2  # MISSION_ITEM current = 2: a guided "fly to" target (ArduPilot)
 
 HANDLED = frozenset({"MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST_LIST",
                      "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK", "MISSION_CLEAR_ALL"})
 
 Validator = Callable[[MissionItem, int], int]
 ChangeHook = Callable[[int, list[MissionItem], float], None]
+PrepareHook = Callable[[int, list[MissionItem]], list[MissionItem]]
+GuidedHook = Callable[[MissionItem, float], int]
 
 
 def default_validate(item: MissionItem, mission_type: int) -> int:
@@ -118,7 +140,8 @@ class MissionServer:
                  mission_types: tuple[int, ...] = (MISSION_TYPE_MISSION, MISSION_TYPE_FENCE,
                                                    MISSION_TYPE_RALLY),
                  validate: Validator | None = None, on_change: ChangeHook | None = None,
-                 rerequest_gap: float = 0.02, memory: float = 10.0, legacy_requests: bool = False) -> None:
+                 rerequest_gap: float = 0.02, memory: float = 10.0, legacy_requests: bool = False,
+                 prepare: PrepareHook | None = None, on_guided: GuidedHook | None = None) -> None:
         self.system_id = system_id
         self.component_id = component_id
         self.send: Callable[[Any], None] = send or (lambda msg: None)
@@ -131,6 +154,8 @@ class MissionServer:
         self.rerequest_gap = rerequest_gap
         self.memory = memory
         self.legacy_requests = legacy_requests
+        self.prepare = prepare
+        self.on_guided = on_guided
         self.stats = ServerStats()
         self._ml = mavlink_module()
         self._stored: dict[int, list[MissionItem]] = {t: [] for t in self.mission_types}
@@ -213,6 +238,8 @@ class MissionServer:
         self.stats.requests_sent += 1
 
     def _commit(self, mission_type: int, items: list[MissionItem], now: float) -> None:
+        if self.prepare is not None and items:
+            items = self.prepare(mission_type, list(items))
         self._stored[mission_type] = items
         if self.on_change is not None:
             self.on_change(mission_type, list(items), now)
@@ -244,6 +271,10 @@ class MissionServer:
     def _on_item(self, msg: Any, mission_type: int, partner: tuple[int, int], now: float) -> None:
         up = self._uploads.get(mission_type)
         seq = int(msg.seq)
+        if (int(msg.current) == GUIDED_CURRENT and self.on_guided is not None
+                and mission_type == MISSION_TYPE_MISSION and (up is None or up.partner != partner)):
+            self._ack(partner, int(self.on_guided(item_from_msg(msg), now)), mission_type)
+            return
         if up is None or up.partner != partner:
             done = self._done.get(mission_type)
             if done is not None and done.partner == partner and seq == done.count - 1:
@@ -306,8 +337,12 @@ class MissionServer:
         if not 0 <= seq < len(items):
             self._ack(partner, MAV_MISSION_INVALID_SEQUENCE, mission_type)
             return
-        make = item_float_msg if legacy else item_int_msg
-        self.send(make(items[seq], partner[0], partner[1], mission_type))
+        item = items[seq]
+        if legacy:
+            item = replace(item, frame=FLOAT_FRAMES.get(item.frame, item.frame))
+            self.send(item_float_msg(item, partner[0], partner[1], mission_type))
+        else:
+            self.send(item_int_msg(item, partner[0], partner[1], mission_type))
         self.stats.items_sent += 1
 
     def _on_clear(self, mission_type: int, partner: tuple[int, int], now: float) -> None:
