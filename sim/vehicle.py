@@ -33,9 +33,11 @@ FENCE_STATUS) and acted on by FENCE_ACTION: 0 report only, 1 RTL, 6/7 GUIDED to 
 
 Progress: every NAV item of the path is reported once, in order, with MISSION_ITEM_REACHED (and
 a STATUSTEXT) as ArduPlane does: when the aircraft comes within the item's acceptance radius
-(param2, or WP_RADIUS when 0), or crosses the line through it perpendicular to the leg that
-leads to it (from the previous waypoint, or from where the aircraft started towards it); the first
-one at the start when the aircraft is there. After the last timed waypoint it loiters on the
+(param2, or WP_RADIUS when 0), or passes it: crosses the line through it perpendicular to the leg
+that leads to it while it is on the timed path (within ON_PATH of the path's point) and the path
+is past it too; the first one at the start when the aircraft is there. So an aircraft flying
+towards a far first waypoint (or towards the path from elsewhere) reports nothing until it gets
+there. After the last timed waypoint it loiters on the
 mission's final loiter circle (reported reached when it enters it) or, without one, on a circle
 tangent to its course. The simulated clock is the fleet's (`step(t)` is told the time); the
 endpoint's clock is only used for the protocol.
@@ -90,6 +92,7 @@ from rendezvous.sim.reference import TimedReference, reference_from_schedule, ti
 MODES = ("AUTO", "LOITER", "RTL", "GUIDED")
 DEFAULT_LOITER_RADIUS = 150.0  # m, when WP_LOITER_RAD is 0
 START_NEAR = 50.0  # m: within this of the first waypoint at start, our velocity starts the path
+ON_PATH = 60.0  # m: within this of the timed path's point the aircraft is on the path
 FENCE_CHECK_STEPS = 10  # the fence is checked every this many simulation steps
 SEVERITY_WARNING = mavlink2.MAV_SEVERITY_WARNING
 SEVERITY_CRITICAL = mavlink2.MAV_SEVERITY_CRITICAL
@@ -241,13 +244,28 @@ class SitlVehicle(VehicleHooks):
                 self._reach(p)
                 self._enter_final_loiter(p)
                 return
-            ex, ey = self.x - p.x, self.y - p.y
-            if math.hypot(ex, ey) > p.acceptance and ex * p.dx + ey * p.dy < 0.0:
-                return  # outside the radius and not past the line through it
+            if math.hypot(self.x - p.x, self.y - p.y) > p.acceptance and not self._passed(p):
+                return
             self._reach(p)
             if self.next_nav >= len(self.nav):  # the path ended with a waypoint
                 self.mission_state = MISSION_STATE_COMPLETE
                 self.loiter_here()
+
+    def _passed(self, p: NavPoint) -> bool:
+        """Outside its radius, the current waypoint counts as passed when the aircraft is on the
+        timed path (within ON_PATH of the path's point), the path is past the waypoint (the
+        reference clock), and the aircraft is past the line through it or the path already on a
+        later leg. An aircraft still flying towards the path from far away has passed nothing."""
+        ap = self.autopilot
+        if ap.mode != TRACK or ap.reference is None or ap.tau < p.t - 1e-9:
+            return False
+        r = ap.reference.at(ap.tau)
+        if math.hypot(r[0] - self.x, r[1] - self.y) > ON_PATH:
+            return False
+        if (self.x - p.x) * p.dx + (self.y - p.y) * p.dy >= 0.0:
+            return True
+        later = self.nav[self.next_nav + 1] if self.next_nav + 1 < len(self.nav) else None
+        return later is not None and later.timed and ap.tau >= later.t
 
     def _reach(self, p: NavPoint) -> None:
         dist = math.hypot(self.x - p.x, self.y - p.y)
@@ -384,10 +402,6 @@ class SitlVehicle(VehicleHooks):
         self.target = None
         p = self.nav[index]
         at_start = start_velocity is not None and index == 0 and not from_here
-        if p.timed and not at_start and not from_here:  # flown towards from where the aircraft is
-            n = math.hypot(p.x - self.x, p.y - self.y)
-            if n > 1e-6:
-                p.dx, p.dy = (p.x - self.x) / n, (p.y - self.y) / n
         self.log.events.append((self.t, "start", p.seq))
         if reference is None:  # a single waypoint: circle it (no timed path to report along)
             last = self.nav[-1]

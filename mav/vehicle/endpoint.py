@@ -795,13 +795,15 @@ class VehicleEndpoint:
                                                 base_mode_of(s.mode, s.armed),
                                                 custom_mode_of(s.mode, self.autopilot), status, 3)
         if name == "SYS_STATUS":
-            present = enabled = health = SENSORS
-            if s.fence is not None and (s.fence.present or s.fence.enabled):
-                present |= GEOFENCE
+            present = enabled = SENSORS
+            health = SENSORS | GEOFENCE  # ArduPilot: the fence is healthy unless breached
+            if s.fence is not None:
+                if s.fence.present or s.fence.enabled:
+                    present |= GEOFENCE
                 if s.fence.enabled:
                     enabled |= GEOFENCE
-                if not s.fence.breached:
-                    health |= GEOFENCE
+                if s.fence.breached:
+                    health &= ~GEOFENCE
             current = -1 if s.battery_current < 0 else int(round(s.battery_current * 100))
             return ml.MAVLink_sys_status_message(present, enabled, health, 100,
                                                  int(s.battery_voltage * 1000), current,

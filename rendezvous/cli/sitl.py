@@ -3,6 +3,7 @@
     rendezvous sitl SCENARIO.toml [--base-port 14560] [--speed 1] [--vehicles FILE]
                     [--hold] [--duration S] [--wind N E] [--turbulence S]
                     [--autopilot ardupilot|px4|generic] [--log FILE.csv]
+                    [--gcs udp:HOST:PORT ...]
 
 Starts the fleet (one JSBSim aircraft per UAV, trimmed at its initial state, each behind its own
 MAVLink endpoint: vehicle k on UDP 127.0.0.1:(base port + k - 1), system id = UAV id), prints
@@ -10,6 +11,8 @@ each vehicle's connection string, writes the matching vehicles file (rendezvous.
 `rendezvous upload`) and runs in real time times --speed (0: as fast as possible) until Ctrl-C
 or --duration simulated seconds. With --hold the clock stays at t = 0 until every vehicle has
 been started. --log writes the flight log (flight.csv columns) and a picture of it when it stops.
+--gcs udp:127.0.0.1:14550 (repeatable) streams every vehicle to a ground station listening there,
+as ArduPilot SITL's --out does: one QGroundControl / MAVProxy link shows the whole fleet.
 Bad input (scenario, a port in use) is one line and exit status 2.
 """
 
@@ -47,6 +50,9 @@ def register(sub: Any, bench: Any) -> None:
                    help="what the vehicles announce (default ardupilot: ArduPlane modes)")
     p.add_argument("--log", type=Path, default=None, metavar="FILE.csv",
                    help="write the flight log (flight.csv columns) and a picture (FILE.png) when it stops")
+    p.add_argument("--gcs", action="append", default=[], metavar="udp:HOST:PORT",
+                   help="stream every vehicle to a ground station listening on UDP HOST:PORT "
+                        "(repeatable; e.g. udp:127.0.0.1:14550 for QGroundControl)")
     p.set_defaults(func=cmd_sitl)
 
     b = bench.add_parser("sitl", help="real-time factor of 7 aircraft flying 80 s with MAVLink serviced")
@@ -73,9 +79,11 @@ def cmd_sitl(args: argparse.Namespace) -> int:
     if last > 65535:
         raise InputError(None, "--base-port", f"{scenario.n} vehicles from port {args.base_port} "
                                               f"need ports up to {last} (> 65535)")
+    gcs = tuple(gcs_output(text) for text in args.gcs)
     options = FleetOptions(base_port=args.base_port, speed=args.speed or None, hold=args.hold,
                            duration=args.duration, autopilot=args.autopilot,
-                           wind=tuple(args.wind) if args.wind else None, turbulence=args.turbulence)
+                           wind=tuple(args.wind) if args.wind else None, turbulence=args.turbulence,
+                           gcs=gcs)
     try:
         fleet = Fleet(scenario, options)
     except OSError as exc:
@@ -89,6 +97,8 @@ def cmd_sitl(args: argparse.Namespace) -> int:
               + (", clock held at t = 0 until every vehicle is started" if args.hold else ""))
         for (uav, connection, system_id), ep in zip(fleet.connections, fleet.endpoints, strict=True):
             print(f"  UAV {uav}: {connection}  (MAVSDK {ep.mavsdk_url}, system id {system_id})")
+        for host, port in gcs:
+            print(f"  streaming every vehicle to the ground station on udp:{host}:{port}")
         fleet.write_vehicles(args.vehicles)
         print(f"wrote {args.vehicles}; Ctrl-C stops")
         progress = Progress("sitl")
@@ -125,6 +135,22 @@ def cmd_sitl(args: argparse.Namespace) -> int:
         plot_flight(log, scenario, picture)
         print(f"wrote {args.log} and {picture}")
     return 0
+
+
+def gcs_output(text: str) -> tuple[str, int]:
+    """(host, port) of a --gcs ground station: udp:HOST:PORT or udpout:HOST:PORT (we send there)."""
+    from rendezvous.mav.links import LinkError, parse_link
+
+    from rendezvous.infra.errors import InputError
+
+    form = "expected udp:HOST:PORT (a ground station listening there), e.g. udp:127.0.0.1:14550"
+    if not text.startswith(("udp:", "udpout:")):
+        raise InputError(None, "--gcs", f"{text!r}: {form}")
+    try:
+        link = parse_link("udpout:" + text.split(":", 1)[1], None, "--gcs")
+    except LinkError:
+        raise InputError(None, "--gcs", f"{text!r}: {form}") from None
+    return link.host, link.port
 
 
 def cmd_bench_sitl(args: argparse.Namespace) -> int:

@@ -12,6 +12,7 @@ from rendezvous.mav.missions.items import (
     CMD_DO_CHANGE_SPEED,
     CMD_NAV_LOITER_UNLIM,
     CMD_NAV_WAYPOINT,
+    FRAME_GLOBAL,
     FRAME_GLOBAL_RELATIVE_ALT_INT,
     FRAME_MISSION,
     SPEED_GROUNDSPEED,
@@ -21,10 +22,12 @@ from rendezvous.sim.localframe import LocalFrame
 
 
 def timed_items(points: np.ndarray, times: list[float], home: tuple[float, float, float],
-                loiter_radius: float = 150.0, acceptance: float = 10.0) -> list[MissionItem]:
+                loiter_radius: float = 150.0, acceptance: float = 10.0,
+                home_item: bool = True) -> list[MissionItem]:
     """NAV_WAYPOINTs at local `points` (M, 3) reached at `times`, a DO_CHANGE_SPEED (ground
     speed = leg length / duration) before each leg, then a clockwise loiter tangent to the last
-    leg. Coordinates rounded as on the wire (deg * 1e7, float32 altitudes)."""
+    leg. Coordinates rounded as on the wire (deg * 1e7, float32 altitudes). With `home_item`
+    (the SITL vehicles announce ArduPilot) seq 0 is the home position, as the vehicle stores it."""
     frame = LocalFrame(*home)
     geo = [frame.to_geodetic(*p) for p in points]
     lat = [round(g[0] * 1e7) for g in geo]
@@ -32,6 +35,9 @@ def timed_items(points: np.ndarray, times: list[float], home: tuple[float, float
     alt = [float(np.float32(g[2] - home[2])) for g in geo]
     legs = horizontal_distances(np.array(lat) / 1e7, np.array(lon) / 1e7, np.array(alt) + home[2])
     items: list[MissionItem] = []
+    if home_item:
+        items.append(MissionItem(seq=0, frame=FRAME_GLOBAL, command=CMD_NAV_WAYPOINT,
+                                 x=round(home[0] * 1e7), y=round(home[1] * 1e7), z=float(home[2])))
     for k in range(len(points)):
         if k > 0:
             speed = float(np.float32(legs[k - 1] / (times[k] - times[k - 1])))

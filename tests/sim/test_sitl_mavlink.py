@@ -31,7 +31,8 @@ def one_uav(configs):
 
 
 def nav_seqs(items):
-    return [it.seq for it in items if it.command in (CMD_NAV_WAYPOINT, CMD_NAV_LOITER_UNLIM)]
+    """The NAV items a vehicle flies and reports (item 0 is ArduPilot's home)."""
+    return [it.seq for it in items[1:] if it.command in (CMD_NAV_WAYPOINT, CMD_NAV_LOITER_UNLIM)]
 
 
 def closest_approach(log, uav: int, point: np.ndarray, t_sched: float, window: float = 8.0):
@@ -121,7 +122,7 @@ def test_pymavlink_client_flies_a_timed_square_on_time(configs, square, timed_mi
             assert reached == nav_seqs(items)
         log = fleet.flight_log()
     frame = LocalFrame(*home)
-    waypoints = [it for it in items if it.command == CMD_NAV_WAYPOINT]
+    waypoints = [it for it in items[1:] if it.command == CMD_NAV_WAYPOINT]
     rows = []
     for it, t_sched in zip(waypoints, times, strict=True):
         p = np.array(frame.to_local(it.lat, it.lon, home[2] + it.z))
