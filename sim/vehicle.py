@@ -375,10 +375,8 @@ class SitlVehicle(VehicleHooks):
             return MAV_RESULT_FAILED
         wps = timed_waypoints(schedule)
         s = self.sample
-        start_velocity = None
-        if from_here:
-            start_velocity = (s.vn, s.ve, -s.vd)
-        elif wps:
+        start_velocity = None  # from here: the path starts towards the first waypoint
+        if not from_here and wps:
             x0, y0, h0 = self.frame.to_local(wps[0].lat, wps[0].lon, wps[0].alt_amsl)
             if math.hypot(self.x - x0, self.y - y0) < START_NEAR and (first_seq is None
                                                                       or first_seq <= wps[0].seq):
@@ -401,7 +399,7 @@ class SitlVehicle(VehicleHooks):
         self.start_time = self.t
         self.target = None
         p = self.nav[index]
-        at_start = start_velocity is not None and index == 0 and not from_here
+        at_start = start_velocity is not None and index == 0
         self.log.events.append((self.t, "start", p.seq))
         if reference is None:  # a single waypoint: circle it (no timed path to report along)
             last = self.nav[-1]
@@ -410,7 +408,9 @@ class SitlVehicle(VehicleHooks):
                 self.mission_state = MISSION_STATE_COMPLETE
             self._enter_final_loiter(last if not last.timed else replace(last, loiter_radius=0.0))
             return MAV_RESULT_ACCEPTED
-        if p.timed:
+        if from_here:  # the path's clock starts here, at its start point (t = 0)
+            self.autopilot.track(reference, self.t, tau=0.0)
+        elif p.timed:
             self.autopilot.track(reference, self.t - p.t, tau=p.t)
             if at_start:
                 self._reach(p)  # it is at the first waypoint now

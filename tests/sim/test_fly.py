@@ -84,8 +84,11 @@ def recompute(out: Path):
     for i, tr in enumerate(plan.trajectories):
         d2 = np.sum((pos[:, i] - tr.states[-1, :3]) ** 2, axis=1)
         k = int(np.argmin(d2))
-        a, b, c = np.polyfit(t[k - 1:k + 2] - t[k], d2[k - 1:k + 2], 2)
-        fig["arrival"][tr.id] = t[k] - b / (2 * a)
+        if 0 < k < len(t) - 1:
+            a, b, c = np.polyfit(t[k - 1:k + 2] - t[k], d2[k - 1:k + 2], 2)
+            fig["arrival"][tr.id] = t[k] - b / (2 * a)
+        else:  # still approaching when the log ends (or from its start): the closest sample
+            fig["arrival"][tr.id] = t[k]
         # the rendezvous item: the mission's waypoint at the plan's last node
         items = read_qgc_plan(out / "missions" / f"uav{tr.id}.plan").items
         frame = LocalFrame(sc.origin.lat, sc.origin.lon, sc.origin.alt)

@@ -11,6 +11,7 @@ from rendezvous.mav.missions.items import CMD_DO_CHANGE_SPEED
 from rendezvous.mav.vehicle.endpoint import (
     MAV_RESULT_ACCEPTED,
     MAV_RESULT_DENIED,
+    MAV_RESULT_FAILED,
     MISSION_STATE_ACTIVE,
     MISSION_STATE_COMPLETE,
     MISSION_STATE_NOT_STARTED,
@@ -117,3 +118,93 @@ def test_a_single_waypoint_mission_is_flown_to_then_complete(fleet):
     fleet.run(until=1.0)  # the waypoint is where the UAV starts: inside its acceptance radius
     assert [e.seq for e in v.log.reached] == [1]
     assert v.mission_state == MISSION_STATE_COMPLETE and v.autopilot.mode == "loiter"
+
+
+def test_parameters_act_on_the_autopilot(fleet):
+    v = fleet.vehicles[0]
+    cfg = v.autopilot.cfg
+    assert v.params["AIRSPEED_MIN"] == cfg.speed_min and v.params["AIRSPEED_MAX"] == cfg.speed_max
+    assert v.params["ROLL_LIMIT_DEG"] == pytest.approx(np.degrees(cfg.bank_max))
+    assert v.params.set("ROLL_LIMIT_DEG", 30.0) is None
+    assert v.autopilot.cfg.bank_max == pytest.approx(np.radians(30.0))
+    assert v.params.set("AIRSPEED_MAX", 35.0) is None and v.autopilot.cfg.speed_max == 35.0
+    assert v.params.set("PTCH_LIM_MIN_DEG", -10.0) is None
+    assert v.autopilot.cfg.pitch_min == pytest.approx(np.radians(-10.0))
+    assert v.params.set("FENCE_ACTION", 3.0) is not None and v.params["FENCE_ACTION"] == 1.0
+    assert v.params.set("MAV_SYSID", 7.0) is not None and v.params["MAV_SYSID"] == v.uav_id
+    assert v.params.set("WP_LOITER_RAD", -200.0) is None  # LOITER now: the circle changes at once
+    assert v.autopilot.loiter_radius == 200.0 and v.autopilot.loiter_direction == -1
+    fleet.run(until=40.0)
+    assert np.max(np.abs([s.phi for s in [v.sample]])) <= np.radians(30.0) + 0.05
+
+
+def test_rtl_flies_home_and_circles_it_at_rtl_altitude(fleet):
+    v = fleet.vehicles[0]
+    assert v.params.set("RTL_ALTITUDE", 380.0) is None
+    assert v.on_set_mode("RTL", 0.0) and v.mode == "RTL"
+    assert v.autopilot.loiter_center == (0.0, 0.0) and v.autopilot.loiter_altitude == 380.0
+    d0 = np.hypot(v.x, v.y)
+    fleet.run(until=45.0)
+    assert np.hypot(v.x, v.y) < d0 - 800.0  # turned and on its way home at ~30 m/s
+
+
+def test_guided_reposition_and_speed_change(fleet):
+    from rendezvous.mav.vehicle.endpoint import RepositionTarget
+
+    v = fleet.vehicles[0]
+    lat, lon, _ = v.frame.to_geodetic(v.x + 2000.0, v.y, v.h)
+    target = RepositionTarget(lat, lon, None, radius=120.0, change_mode=False)
+    assert v.on_reposition(target, 0.0) == MAV_RESULT_FAILED  # not GUIDED and no mode change asked
+    assert v.on_reposition(RepositionTarget(lat, lon, None, radius=120.0), 0.0) == MAV_RESULT_ACCEPTED
+    assert v.mode == "GUIDED" and v.autopilot.loiter_radius == 120.0
+    assert v.on_change_speed(0, 99.0, 0.0) == MAV_RESULT_FAILED  # outside AIRSPEED_MIN..MAX
+    assert v.on_change_speed(0, 24.0, 0.0) == MAV_RESULT_ACCEPTED and v.autopilot.loiter_speed == 24.0
+    fleet.run(until=40.0)
+    assert abs(v.sample.airspeed - 24.0) < 1.5
+    assert np.hypot(v.x - v.target[0], v.y - v.target[1]) < 1200.0  # closing in on the point
+    assert v.on_set_mode("LOITER", 0.0) and v.speed_cmd is None  # a mode change: back to cruise
+
+
+def test_speed_change_in_auto_flies_on_at_that_speed(fleet):
+    v = fleet.vehicles[0]
+    untimed = [it for it in fleet.missions[v.uav_id].items if it.command != CMD_DO_CHANGE_SPEED]
+    v.on_mission_changed(0, untimed, 0.0)
+    v.on_mission_start(0, 0, 0.0)
+    fleet.run(until=6.0)
+    current = v.mission_seq
+    assert v.on_change_speed(0, 25.0, 0.0) == MAV_RESULT_ACCEPTED
+    assert v.mode == "AUTO" and v.mission_seq == current
+    assert np.allclose([w.groundspeed for w in v.schedule.waypoints[1:]], 25.0)
+    fleet.run(until=30.0)
+    assert abs(v.sample.airspeed - 25.0) < 1.5
+
+
+def test_an_enabled_fence_acts_on_a_breach(fleet):
+    from rendezvous.mav.missions.fence import FenceCircle, circle_items
+
+    v = fleet.vehicles[0]
+    lat, lon, _ = v.frame.to_geodetic(v.x, v.y, 0.0)
+    v.on_mission_changed(1, circle_items([FenceCircle(lat, lon, 300.0, False)]), 0.0)  # around it
+    fleet.run(until=1.0)
+    assert not v.fence_breached and v.mode == "LOITER"  # not enabled: nothing checked
+    assert v.on_fence_enable(1, 0.0) == MAV_RESULT_ACCEPTED and v.params["FENCE_ENABLE"] == 1
+    assert v.fence_breached and v.fence_breaches == 1 and v.mode == "RTL"  # FENCE_ACTION 1
+    state = v.vehicle_state(0.0)
+    assert state.fence.present and state.fence.enabled and state.fence.breached
+
+
+def test_a_far_first_waypoint_is_flown_towards_not_reported_reached(fleet):
+    from rendezvous.mav.missions.items import MissionItem
+
+    v = fleet.vehicles[0]
+    home, first = [it for it in fleet.missions[v.uav_id].items if it.command == 16][:2]
+    far = [home, MissionItem(seq=1, frame=6, command=16, x=-335000000, y=-1100000000, z=450.0),
+           MissionItem(seq=2, frame=6, command=16, x=-336000000, y=-1100000000, z=450.0)]
+    v.on_mission_changed(0, far, 0.0)  # 16,000 km away, untimed
+    assert v.on_mission_start(0, 0, 0.0) == MAV_RESULT_ACCEPTED
+    x0, y0 = v.x, v.y
+    fleet.run(until=30.0)
+    assert v.log.reached == [] and v.mission_seq == 1
+    p = v.nav[0]
+    towards = ((v.x - x0) * (p.x - x0) + (v.y - y0) * (p.y - y0)) / np.hypot(p.x - x0, p.y - y0)
+    assert towards > 500.0  # flying towards it
