@@ -52,9 +52,9 @@ AUTOPILOT_TYPES = {"ardupilot": MAV_AUTOPILOT_ARDUPILOTMEGA, "px4": MAV_AUTOPILO
 # Telemetry in simulated time: modest rates keep a fast run fast (the endpoint's defaults are
 # for a real-time ground station).
 FAST_RATES = {"HEARTBEAT": 1.0, "SYS_STATUS": 0.5, "GLOBAL_POSITION_INT": 2.0, "ATTITUDE": 2.0,
-              "VFR_HUD": 1.0, "MISSION_CURRENT": 1.0, "HOME_POSITION": 0.2, "GPS_RAW_INT": 0.5,
+              "VFR_HUD": 1.0, "MISSION_CURRENT": 1.0, "HOME_POSITION": 0.2, "GPS_RAW_INT": 0.2,
               "EXTENDED_SYS_STATE": 0.2, "SYSTEM_TIME": 0.2, "BATTERY_STATUS": 0.2, "WIND": 0.2,
-              "NAV_CONTROLLER_OUTPUT": 0.5, "FENCE_STATUS": 0.2}
+              "NAV_CONTROLLER_OUTPUT": 0.2, "FENCE_STATUS": 0.2}
 HOLD_POLL = 0.01  # s of wall time between services while holding
 
 

@@ -487,19 +487,20 @@ class SitlVehicle(VehicleHooks):
         self._now = now
         s = self.sample
         wn, we = self.autopilot.wind
-        fence = FenceState(present=not self.fence.empty, enabled=self.params["FENCE_ENABLE"] >= 1,
-                           breached=self.fence_breached, breach_count=self.fence_breaches,
-                           breach_time=self.fence_breach_time,
-                           breach_type=mavlink2.FENCE_BREACH_BOUNDARY)
         return VehicleState(lat=s.lat, lon=s.lon, alt_amsl=s.alt, vn=s.vn, ve=s.ve, vd=s.vd,
                             roll=s.phi, pitch=s.theta, yaw=s.psi, rollspeed=s.p, pitchspeed=s.q,
                             yawspeed=s.r, airspeed=s.airspeed, throttle=self.controls[3],
                             mode=self.mode, armed=self.armed, mission_current=self.mission_seq,
                             mission_state=self.mission_state, home=self.home,
                             in_air=self.h > 2.0 or math.hypot(s.vn, s.ve) > 5.0,
-                            wind=(wn, we, 0.0), nav=self._nav_output(), fence=fence)
+                            wind=(wn, we, 0.0))
 
-    def _nav_output(self) -> NavOutput:
+    def fence_state(self, now: float) -> FenceState:
+        return FenceState(present=not self.fence.empty, enabled=self.params["FENCE_ENABLE"] >= 1,
+                          breached=self.fence_breached, breach_count=self.fence_breaches,
+                          breach_time=self.fence_breach_time, breach_type=mavlink2.FENCE_BREACH_BOUNDARY)
+
+    def nav_output(self, now: float) -> NavOutput:
         ap = self.autopilot
         s = self.sample
         if ap.mode == TRACK and ap.reference is not None:

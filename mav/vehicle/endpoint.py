@@ -48,6 +48,8 @@ subclass `VehicleHooks` and override
 - `on_mission_changed(mission_type, items, now)`: a new list was accepted or cleared;
 - `on_set_mode(mode, now) -> bool`, `on_arm(arm, force, now) -> MAV_RESULT`,
   `on_mission_start(first, last, now) -> MAV_RESULT`, `on_set_current(seq, now) -> bool`;
+- `nav_output(now)`, `fence_state(now)`: what NAV_CONTROLLER_OUTPUT and the fence bits report,
+  asked only when those are sent (or give them in `VehicleState.nav` / `.fence`);
 - `parameters() -> ParameterTable | None`; `on_reposition(target, now) -> MAV_RESULT`,
   `on_change_speed(speed_type, speed, now) -> MAV_RESULT`, `on_fence_enable(value, now) ->
   MAV_RESULT` (the defaults refuse, MAV_RESULT_UNSUPPORTED, as before these existed).
@@ -279,6 +281,14 @@ class VehicleHooks:
     def on_fence_enable(self, value: int, now: float) -> int:
         return MAV_RESULT_UNSUPPORTED
 
+    def nav_output(self, now: float) -> NavOutput | None:
+        """NAV_CONTROLLER_OUTPUT when `VehicleState.nav` is None (computed only when sent)."""
+        return None
+
+    def fence_state(self, now: float) -> FenceState | None:
+        """The geofence when `VehicleState.fence` is None (computed only when sent)."""
+        return None
+
 
 @dataclass(frozen=True)
 class Command:
@@ -431,6 +441,7 @@ class VehicleEndpoint:
         self._t0: float | None = None
         self._now = 0.0
         self._due: dict[str, float] = {}
+        self._next_due = -math.inf  # earliest due telemetry (-inf: look now)
         self._last_current: int | None = None
         self._state: VehicleState | None = None
         self._closed = False
@@ -549,6 +560,7 @@ class VehicleEndpoint:
             self._remotes.remove(addr)
         else:
             self._due.pop("HEARTBEAT", None)  # a new ground station hears from us at once
+            self._next_due = -math.inf
         self._remotes.append(addr)
         del self._remotes[:-MAX_REMOTES]
 
@@ -635,6 +647,7 @@ class VehicleEndpoint:
             for name in STREAMS.get(g, ()):
                 self.rates[name] = rate if start and rate > 0 else 0.0
                 self._due.pop(name, None)
+        self._next_due = -math.inf
 
     def _on_command(self, msg: Any, now: float) -> None:
         if msg.target_system != self.system_id or msg.target_component not in (0, self.component_id):
@@ -760,6 +773,7 @@ class VehicleEndpoint:
         else:
             self.rates[name] = 1e6 / interval_us
         self._due.pop(name, None)
+        self._next_due = -math.inf
         return MAV_RESULT_ACCEPTED
 
     # -- telemetry -------------------------------------------------------------------------------
@@ -771,6 +785,8 @@ class VehicleEndpoint:
             self.send(self._mission_current_msg(state))
             self._due["MISSION_CURRENT"] = now + 1.0 / max(self.rates.get("MISSION_CURRENT", 1.0), 1e-9)
         self._last_current = state.mission_current
+        if now < self._next_due:
+            return
         for name, rate in self.rates.items():
             if rate <= 0:
                 continue
@@ -780,6 +796,8 @@ class VehicleEndpoint:
             self._send_named(name, now)
             period = 1.0 / rate
             self._due[name] = due + period if due is not None and now - due < period else now + period
+        self._next_due = min((self._due.get(n, now) for n, r in self.rates.items() if r > 0),
+                             default=math.inf)
 
     def _send_named(self, name: str, now: float) -> None:
         msg = self._build(name, self._state_at(now), now)
@@ -797,12 +815,13 @@ class VehicleEndpoint:
         if name == "SYS_STATUS":
             present = enabled = SENSORS
             health = SENSORS | GEOFENCE  # ArduPilot: the fence is healthy unless breached
-            if s.fence is not None:
-                if s.fence.present or s.fence.enabled:
+            fence = s.fence if s.fence is not None else self.vehicle.fence_state(now)
+            if fence is not None:
+                if fence.present or fence.enabled:
                     present |= GEOFENCE
-                if s.fence.enabled:
+                if fence.enabled:
                     enabled |= GEOFENCE
-                if s.fence.breached:
+                if fence.breached:
                     health &= ~GEOFENCE
             current = -1 if s.battery_current < 0 else int(round(s.battery_current * 100))
             return ml.MAVLink_sys_status_message(present, enabled, health, 100,
@@ -856,7 +875,7 @@ class VehicleEndpoint:
             direction = math.degrees(math.atan2(-we, -wn)) if math.hypot(wn, we) > 1e-6 else 0.0
             return ml.MAVLink_wind_message(direction, math.hypot(wn, we), wu)
         if name == "NAV_CONTROLLER_OUTPUT":
-            n = s.nav
+            n = s.nav if s.nav is not None else self.vehicle.nav_output(now)
             if n is None:
                 return None
             return ml.MAVLink_nav_controller_output_message(
@@ -864,7 +883,7 @@ class VehicleEndpoint:
                 _deg16(n.target_bearing), int(min(max(n.wp_dist, 0.0), 65535.0)), n.alt_error, n.aspd_error,
                 n.xtrack_error)
         if name == "FENCE_STATUS":
-            f = s.fence
+            f = s.fence if s.fence is not None else self.vehicle.fence_state(now)
             if f is None or not (f.present or f.enabled):
                 return None
             kind = f.breach_type if f.breached else mavlink2.FENCE_BREACH_NONE

@@ -115,3 +115,59 @@ def test_bench_sitl_reports_the_real_time_factor(run_cli):
     code, out, err = run_cli("bench", "sitl", "--seconds", "5")
     assert code == 0, err
     assert "real-time factor" in out and "target >= 50x" in out
+
+
+def test_gcs_outputs_stream_every_vehicle_to_a_listening_ground_station(configs, run_cli):
+    """`--gcs udp:HOST:PORT`: every vehicle streams there before anyone talks to it (ArduPilot SITL's
+    --out), one system id per UAV, and answers what the ground station sends back."""
+    from rendezvous.mav.links import mavlink_module
+    from rendezvous.planner.scenario import load_scenario
+    from rendezvous.sim.fleet import Fleet, FleetOptions
+
+    from rendezvous.cli.sitl import gcs_output
+
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.bind(("127.0.0.1", 0))
+    gcs.settimeout(0.05)
+    host, port = gcs_output(f"udp:127.0.0.1:{gcs.getsockname()[1]}")
+    sc = load_scenario(configs / "paper-v-j3cub.toml").first(3)
+    ml = mavlink_module()
+    parser = ml.MAVLink(None)
+    parser.robust_parsing = True
+    seen: dict[int, tuple[str, int]] = {}
+    try:
+        with Fleet(sc, FleetOptions(base_port=0, speed=None, mavlink=True, gcs=((host, port),))) as fleet:
+            for _ in range(100):
+                fleet.step()
+                try:
+                    while True:
+                        data, addr = gcs.recvfrom(65535)
+                        for msg in parser.parse_buffer(data) or []:
+                            if msg.get_type() == "HEARTBEAT":
+                                seen[msg.get_srcSystem()] = addr
+                except TimeoutError:
+                    pass
+                if len(seen) == sc.n:
+                    break
+            assert sorted(seen) == [u.id for u in sc.uavs]
+            # the ground station answers each vehicle at the address it came from
+            uav = sc.uavs[0].id
+            me = ml.MAVLink(None, srcSystem=255, srcComponent=190)
+            gcs.sendto(ml.MAVLink_param_request_read_message(uav, 1, b"WP_RADIUS", -1).pack(me), seen[uav])
+            value = None
+            for _ in range(50):
+                fleet.step()
+                try:
+                    data, _ = gcs.recvfrom(65535)
+                except TimeoutError:
+                    continue
+                for msg in parser.parse_buffer(data) or []:
+                    if msg.get_type() == "PARAM_VALUE" and msg.get_srcSystem() == uav:
+                        value = msg
+                if value is not None:
+                    break
+            assert value is not None and value.param_id == "WP_RADIUS"
+    finally:
+        gcs.close()
+    code, _, err = run_cli("sitl", configs / "paper-v-j3cub.toml", "--gcs", "tcp:127.0.0.1:5760")
+    assert code == 2 and "--gcs" in err and "udp:HOST:PORT" in err

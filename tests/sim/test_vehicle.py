@@ -189,8 +189,8 @@ def test_an_enabled_fence_acts_on_a_breach(fleet):
     assert not v.fence_breached and v.mode == "LOITER"  # not enabled: nothing checked
     assert v.on_fence_enable(1, 0.0) == MAV_RESULT_ACCEPTED and v.params["FENCE_ENABLE"] == 1
     assert v.fence_breached and v.fence_breaches == 1 and v.mode == "RTL"  # FENCE_ACTION 1
-    state = v.vehicle_state(0.0)
-    assert state.fence.present and state.fence.enabled and state.fence.breached
+    fence = v.fence_state(0.0)
+    assert fence.present and fence.enabled and fence.breached
 
 
 def test_a_far_first_waypoint_is_flown_towards_not_reported_reached(fleet):
