@@ -186,6 +186,9 @@ def test_legacy_request_is_answered_with_mission_item_and_float_items_are_accept
     got = last(server)
     assert got.get_type() == "MISSION_ITEM" and got.seq == 1
     assert abs(got.x - items[1].lat) < 1e-6 and abs(got.y - items[1].lon) < 1e-6
+    assert got.frame == 3  # MISSION_ITEM carries the float frame (GLOBAL_RELATIVE_ALT), not 6
+    server.handle(gcs.request_int(1), 1.2)
+    assert last(server).get_type() == "MISSION_ITEM_INT" and last(server).frame == 6
 
 
 def test_fence_and_rally_are_separate_lists(server):
@@ -282,3 +285,25 @@ def test_download_snapshot_is_stable_while_an_upload_completes(server):
     server.handle(b.request_int(2), 1.5)
     got = last(server, "MISSION_ITEM_INT")
     assert got.x == first[2].x  # b still reads the list it was counted
+
+
+def test_prepare_turns_an_upload_into_what_is_stored_and_guided_items_go_to_their_hook():
+    sent, guided = [], []
+    home = MissionItem(seq=0, frame=0, command=16, x=1, y=2, z=3.0)
+    srv = MissionServer(SYS, 1, sent.append, prepare=lambda t, items: [home, *items[1:]] if t == 0 else items,
+                        on_guided=lambda item, now: guided.append(item) or MAV_MISSION_ACCEPTED)
+    srv.sent = sent
+    gcs = Gcs()
+    items = waypoints(3)
+    assert upload(srv, gcs, items).type == MAV_MISSION_ACCEPTED
+    assert srv.items() == [home, *items[1:]]  # item 0: the vehicle's own (ArduPilot's home)
+    fence = waypoints(2, mission_type=1)
+    fence = [MissionItem(seq=i, frame=0, command=5004, param1=50.0, x=f.x, y=f.y, mission_type=1)
+             for i, f in enumerate(fence)]
+    assert upload(srv, gcs, fence, mission_type=1).type == MAV_MISSION_ACCEPTED
+    assert srv.items(1) == fence
+    target = MissionItem(seq=0, frame=3, command=16, current=2, x=473990000, y=85460000, z=120.0)
+    sent.clear()
+    srv.handle(gcs.item(target), 5.0)  # not part of an upload: a "fly to"
+    assert [g.x for g in guided] == [473990000] and srv.items() == [home, *items[1:]]
+    assert last(srv).get_type() == "MISSION_ACK" and last(srv).type == MAV_MISSION_ACCEPTED

@@ -4,8 +4,9 @@ J3Cub flies a timed square mission on time.
 
 Figures seen for the square (600 m side, legs at 27/31/26/30/28 m/s, +10 m on leg 2, calm air,
 J3Cub at 50 Hz), time error / distance at the closest approach of each waypoint:
-seq 0: 0.00 s / 0.0 m, 2: +0.05 s / 2.4 m, 4: +0.05 s / 0.2 m, 6: +0.02 s / 0.5 m,
-8: -0.01 s / 1.4 m, 10: +0.01 s / 0.3 m (the test prints them).
+seq 1: 0.00 s / 0.0 m, 3: +0.05 s / 2.4 m, 5: +0.05 s / 0.2 m, 7: +0.02 s / 0.5 m,
+9: -0.01 s / 1.4 m, 11: +0.01 s / 0.3 m (the test prints them; seq 0 is the vehicle's home, as
+on ArduPilot).
 """
 
 from __future__ import annotations
