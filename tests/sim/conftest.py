@@ -3,6 +3,7 @@ rendezvous.mav.missions.build)."""
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import numpy as np
@@ -79,3 +80,24 @@ def timed_mission_items():
 @pytest.fixture
 def square():
     return square_path
+
+
+@contextlib.contextmanager
+def _mavsdk_autopilot(connection: str):
+    """MAVSDK (as a ground station) connected to a SITL vehicle's `udpout:HOST:PORT`: its System."""
+    from mavsdk import ComponentType, Configuration, Mavsdk
+
+    port = int(connection.rsplit(":", 1)[1])
+    mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    try:
+        mavsdk.add_any_connection(f"udpout://127.0.0.1:{port}")
+        system = mavsdk.first_autopilot(10.0)
+        assert system is not None, "MAVSDK found no autopilot"
+        yield system
+    finally:
+        mavsdk.destroy()
+
+
+@pytest.fixture
+def mavsdk_autopilot():
+    return _mavsdk_autopilot

@@ -159,8 +159,8 @@ def test_mavproxy_parameters_missions_modes_and_fence(configs, square, timed_mis
             mp.close()
 
 
-def test_mavsdk_telemetry_sees_in_air_gps_fix_and_the_mode_change(configs, square, timed_mission_items):
-    from mavsdk import ComponentType, Configuration, Mavsdk
+def test_mavsdk_telemetry_sees_in_air_gps_fix_and_the_mode_change(configs, square, timed_mission_items,
+                                                                   mavsdk_autopilot):
     from mavsdk.plugins.mission_raw.mission_raw import MissionItem as RawItem
     from mavsdk.plugins.mission_raw.mission_raw import MissionRaw
     from mavsdk.plugins.telemetry.telemetry import Telemetry
@@ -171,12 +171,7 @@ def test_mavsdk_telemetry_sees_in_air_gps_fix_and_the_mode_change(configs, squar
     with FleetProcess(sc, FleetOptions(base_port=0, speed=4.0, hold=False, duration=900.0),
                       max_wall=120.0) as fleet:
         (_, connection, _), = fleet.connections
-        port = int(connection.rsplit(":", 1)[1])
-        mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-        try:
-            mavsdk.add_any_connection(f"udpout://127.0.0.1:{port}")
-            system = mavsdk.first_autopilot(10.0)
-            assert system is not None, "MAVSDK found no autopilot"
+        with mavsdk_autopilot(connection) as system:
             telemetry = Telemetry(system)
             modes: list[str] = []
             telemetry.subscribe_flight_mode(lambda mode, _: modes.append(repr(mode)))
@@ -198,8 +193,6 @@ def test_mavsdk_telemetry_sees_in_air_gps_fix_and_the_mode_change(configs, squar
                 time.sleep(0.1)
             assert any("MISSION" in m.upper() for m in modes), modes  # AUTO is MAVSDK's MISSION
             assert telemetry.in_air()
-        finally:
-            mavsdk.destroy()
 
 
 def _rally_items(home):

@@ -55,8 +55,8 @@ def closest_approach(log, uav: int, point: np.ndarray, t_sched: float, window: f
     return t[j] - t_sched, float(np.linalg.norm(p[j] - point))
 
 
-def test_mavsdk_missionraw_upload_download_start_and_items_reached(configs, square, timed_mission_items):
-    from mavsdk import ComponentType, Configuration, Mavsdk
+def test_mavsdk_missionraw_upload_download_start_and_items_reached(configs, square, timed_mission_items,
+                                                                   mavsdk_autopilot):
     from mavsdk.plugins.mavlink_direct.mavlink_direct import MavlinkDirect
     from mavsdk.plugins.mission_raw.mission_raw import MissionItem as RawItem
     from mavsdk.plugins.mission_raw.mission_raw import MissionRaw
@@ -67,12 +67,7 @@ def test_mavsdk_missionraw_upload_download_start_and_items_reached(configs, squa
     with FleetProcess(sc, FleetOptions(base_port=0, speed=None, hold=True, duration=times[-1] + 12.0),
                       max_wall=120.0) as fleet:
         (_, connection, system_id), = fleet.connections
-        port = int(connection.rsplit(":", 1)[1])
-        mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-        try:
-            mavsdk.add_any_connection(f"udpout://127.0.0.1:{port}")
-            system = mavsdk.first_autopilot(10.0)
-            assert system is not None, "MAVSDK found no autopilot"
+        with mavsdk_autopilot(connection) as system:
             mission = MissionRaw(system)
             raw = [RawItem(it.seq, it.frame, it.command, it.current, it.autocontinue, it.param1,
                            it.param2, it.param3, it.param4, it.x, it.y, it.z, it.mission_type)
@@ -95,8 +90,6 @@ def test_mavsdk_missionraw_upload_download_start_and_items_reached(configs, squa
             while len(reached) < len(nav_seqs(items)) and time.monotonic() < deadline:
                 time.sleep(0.05)
             assert reached == nav_seqs(items)  # every NAV item, once, in order
-        finally:
-            mavsdk.destroy()
 
 
 def test_pymavlink_client_flies_a_timed_square_on_time(configs, square, timed_mission_items, capsys):
