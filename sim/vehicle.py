@@ -495,6 +495,9 @@ class SitlVehicle(VehicleHooks):
                             in_air=self.h > 2.0 or math.hypot(s.vn, s.ve) > 5.0,
                             wind=(wn, we, 0.0))
 
+    def current_item(self, now: float) -> int:
+        return self.mission_seq
+
     def fence_state(self, now: float) -> FenceState:
         return FenceState(present=not self.fence.empty, enabled=self.params["FENCE_ENABLE"] >= 1,
                           breached=self.fence_breached, breach_count=self.fence_breaches,

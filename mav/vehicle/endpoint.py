@@ -50,6 +50,7 @@ subclass `VehicleHooks` and override
   `on_mission_start(first, last, now) -> MAV_RESULT`, `on_set_current(seq, now) -> bool`;
 - `nav_output(now)`, `fence_state(now)`: what NAV_CONTROLLER_OUTPUT and the fence bits report,
   asked only when those are sent (or give them in `VehicleState.nav` / `.fence`);
+  `current_item(now)`: the current mission item without building the whole state;
 - `parameters() -> ParameterTable | None`; `on_reposition(target, now) -> MAV_RESULT`,
   `on_change_speed(speed_type, speed, now) -> MAV_RESULT`, `on_fence_enable(value, now) ->
   MAV_RESULT` (the defaults refuse, MAV_RESULT_UNSUPPORTED, as before these existed).
@@ -283,6 +284,11 @@ class VehicleHooks:
 
     def nav_output(self, now: float) -> NavOutput | None:
         """NAV_CONTROLLER_OUTPUT when `VehicleState.nav` is None (computed only when sent)."""
+        return None
+
+    def current_item(self, now: float) -> int | None:
+        """The current mission item, cheaply (checked after every service to send MISSION_CURRENT
+        at once when it changes); None: taken from `vehicle_state`."""
         return None
 
     def fence_state(self, now: float) -> FenceState | None:
@@ -780,11 +786,13 @@ class VehicleEndpoint:
     def _telemetry(self, now: float) -> None:
         if not (self._remotes or self._outputs):
             return
-        state = self._state_at(now)
-        if self._last_current is not None and state.mission_current != self._last_current:
-            self.send(self._mission_current_msg(state))
+        current = self.vehicle.current_item(now)
+        if current is None:
+            current = self._state_at(now).mission_current
+        if self._last_current is not None and current != self._last_current:
+            self.send(self._mission_current_msg(self._state_at(now)))
             self._due["MISSION_CURRENT"] = now + 1.0 / max(self.rates.get("MISSION_CURRENT", 1.0), 1e-9)
-        self._last_current = state.mission_current
+        self._last_current = current
         if now < self._next_due:
             return
         for name, rate in self.rates.items():
