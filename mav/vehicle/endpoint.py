@@ -163,7 +163,8 @@ SENSORS = (mavlink2.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink2.MAV_SYS_STATUS_SENS
            | mavlink2.MAV_SYS_STATUS_SENSOR_YAW_POSITION | mavlink2.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
            | mavlink2.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
            | mavlink2.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mavlink2.MAV_SYS_STATUS_AHRS
-           | mavlink2.MAV_SYS_STATUS_SENSOR_BATTERY)
+           | mavlink2.MAV_SYS_STATUS_SENSOR_BATTERY
+           | mavlink2.MAV_SYS_STATUS_PREARM_CHECK)  # ArduPilot: healthy = pre-arm checks pass (armable)
 GEOFENCE = mavlink2.MAV_SYS_STATUS_GEOFENCE
 # frames of DO_REPOSITION / guided targets whose altitude is above home
 RELATIVE_ALT_FRAMES = frozenset({mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT,

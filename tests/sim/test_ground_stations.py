@@ -184,6 +184,7 @@ def test_mavsdk_telemetry_sees_in_air_gps_fix_and_the_mode_change(configs, squar
             assert "FIX_3D" in repr(gps.fix_type) and gps.num_satellites >= 6  # GPS_RAW_INT
             health = telemetry.health()
             assert health.is_global_position_ok and health.is_home_position_ok, health
+            assert health.is_armable  # SYS_STATUS pre-arm check bit
             MissionRaw(system).upload_mission([
                 RawItem(it.seq, it.frame, it.command, it.current, it.autocontinue, it.param1, it.param2,
                         it.param3, it.param4, it.x, it.y, it.z, it.mission_type) for it in items])
