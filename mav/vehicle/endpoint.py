@@ -106,8 +106,12 @@ MISSION_STATE_PAUSED = mavlink2.MISSION_STATE_PAUSED
 MISSION_STATE_COMPLETE = mavlink2.MISSION_STATE_COMPLETE
 
 # ArduPlane custom mode numbers
-PLANE_MODES = {"MANUAL": 0, "CIRCLE": 1, "STABILIZE": 2, "FBWA": 5, "FBWB": 6, "CRUISE": 7,
-               "AUTO": 10, "RTL": 11, "LOITER": 12, "TAKEOFF": 13, "GUIDED": 15}
+PLANE_MODES = {"MANUAL": mavlink2.PLANE_MODE_MANUAL, "CIRCLE": mavlink2.PLANE_MODE_CIRCLE,
+               "STABILIZE": mavlink2.PLANE_MODE_STABILIZE, "FBWA": mavlink2.PLANE_MODE_FLY_BY_WIRE_A,
+               "FBWB": mavlink2.PLANE_MODE_FLY_BY_WIRE_B, "CRUISE": mavlink2.PLANE_MODE_CRUISE,
+               "AUTO": mavlink2.PLANE_MODE_AUTO, "RTL": mavlink2.PLANE_MODE_RTL,
+               "LOITER": mavlink2.PLANE_MODE_LOITER, "TAKEOFF": mavlink2.PLANE_MODE_TAKEOFF,
+               "GUIDED": mavlink2.PLANE_MODE_GUIDED}
 PLANE_MODE_NAMES = {v: k for k, v in PLANE_MODES.items()}
 # PX4 (main mode, sub mode)
 PX4_MODES = {"MANUAL": (1, 0), "STABILIZE": (7, 0), "FBWA": (2, 0), "CRUISE": (3, 0),
