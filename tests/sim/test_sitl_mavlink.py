@@ -4,8 +4,9 @@ J3Cub flies a timed square mission on time.
 
 Figures seen for the square (600 m side, legs at 27/31/26/30/28 m/s, +10 m on leg 2, calm air,
 J3Cub at 50 Hz), time error / distance at the closest approach of each waypoint:
-seq 0: 0.00 s / 0.0 m, 2: +0.05 s / 2.4 m, 4: +0.05 s / 0.2 m, 6: +0.02 s / 0.5 m,
-8: -0.01 s / 1.4 m, 10: +0.01 s / 0.3 m (the test prints them).
+seq 1: 0.00 s / 0.0 m, 3: +0.05 s / 2.4 m, 5: +0.05 s / 0.2 m, 7: +0.02 s / 0.5 m,
+9: -0.01 s / 1.4 m, 11: +0.01 s / 0.3 m (the test prints them; seq 0 is the vehicle's home, as
+on ArduPilot).
 """
 
 from __future__ import annotations
@@ -31,7 +32,8 @@ def one_uav(configs):
 
 
 def nav_seqs(items):
-    return [it.seq for it in items if it.command in (CMD_NAV_WAYPOINT, CMD_NAV_LOITER_UNLIM)]
+    """The NAV items a vehicle flies and reports (item 0 is ArduPilot's home)."""
+    return [it.seq for it in items[1:] if it.command in (CMD_NAV_WAYPOINT, CMD_NAV_LOITER_UNLIM)]
 
 
 def closest_approach(log, uav: int, point: np.ndarray, t_sched: float, window: float = 8.0):
@@ -53,8 +55,8 @@ def closest_approach(log, uav: int, point: np.ndarray, t_sched: float, window: f
     return t[j] - t_sched, float(np.linalg.norm(p[j] - point))
 
 
-def test_mavsdk_missionraw_upload_download_start_and_items_reached(configs, square, timed_mission_items):
-    from mavsdk import ComponentType, Configuration, Mavsdk
+def test_mavsdk_missionraw_upload_download_start_and_items_reached(configs, square, timed_mission_items,
+                                                                   mavsdk_autopilot):
     from mavsdk.plugins.mavlink_direct.mavlink_direct import MavlinkDirect
     from mavsdk.plugins.mission_raw.mission_raw import MissionItem as RawItem
     from mavsdk.plugins.mission_raw.mission_raw import MissionRaw
@@ -65,12 +67,7 @@ def test_mavsdk_missionraw_upload_download_start_and_items_reached(configs, squa
     with FleetProcess(sc, FleetOptions(base_port=0, speed=None, hold=True, duration=times[-1] + 12.0),
                       max_wall=120.0) as fleet:
         (_, connection, system_id), = fleet.connections
-        port = int(connection.rsplit(":", 1)[1])
-        mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-        try:
-            mavsdk.add_any_connection(f"udpout://127.0.0.1:{port}")
-            system = mavsdk.first_autopilot(10.0)
-            assert system is not None, "MAVSDK found no autopilot"
+        with mavsdk_autopilot(connection) as system:
             mission = MissionRaw(system)
             raw = [RawItem(it.seq, it.frame, it.command, it.current, it.autocontinue, it.param1,
                            it.param2, it.param3, it.param4, it.x, it.y, it.z, it.mission_type)
@@ -93,8 +90,6 @@ def test_mavsdk_missionraw_upload_download_start_and_items_reached(configs, squa
             while len(reached) < len(nav_seqs(items)) and time.monotonic() < deadline:
                 time.sleep(0.05)
             assert reached == nav_seqs(items)  # every NAV item, once, in order
-        finally:
-            mavsdk.destroy()
 
 
 def test_pymavlink_client_flies_a_timed_square_on_time(configs, square, timed_mission_items, capsys):
@@ -121,7 +116,7 @@ def test_pymavlink_client_flies_a_timed_square_on_time(configs, square, timed_mi
             assert reached == nav_seqs(items)
         log = fleet.flight_log()
     frame = LocalFrame(*home)
-    waypoints = [it for it in items if it.command == CMD_NAV_WAYPOINT]
+    waypoints = [it for it in items[1:] if it.command == CMD_NAV_WAYPOINT]
     rows = []
     for it, t_sched in zip(waypoints, times, strict=True):
         p = np.array(frame.to_local(it.lat, it.lon, home[2] + it.z))
