@@ -1,0 +1,221 @@
+"""Wind estimation on the ground, from each vehicle's telemetry, fused across the fleet.
+
+Every vehicle sends its ground velocity (GLOBAL_POSITION_INT vx, vy, vz in cm/s), its heading
+(ATTITUDE yaw, a float; VFR_HUD's heading is whole degrees, used only without ATTITUDE) and its
+airspeed (VFR_HUD). One wind sample per position report is
+
+    w = v_ground,h - V_air,h (cos psi, sin psi),   V_air,h = sqrt(V_air^2 - v_z^2)
+
+(north, east; the air velocity's direction is taken as the heading, i.e. coordinated flight
+without sideslip). A vehicle that sends ArduPilot's WIND message (direction the wind blows FROM
+in degrees, speed m/s) contributes that too, as its own estimate with `wind_message_sigma`.
+
+Per vehicle, the samples of the last `window` seconds (the vehicle's own clock, time_boot_ms) are
+fitted by least squares; when the vehicle has flown through enough headings (`scale_span`) the
+fit also estimates a scale on the airspeed (an airspeed sensor reading equivalent rather than
+true airspeed, or miscalibrated), which a fixed heading cannot separate from the wind. Its
+uncertainty is the residual scatter over the square root of the number of independent samples
+(one per `decorrelation` seconds), never below `sigma_floor`. The fleet estimate is the
+inverse-variance mean of the vehicles' estimates; its uncertainty grows by the vehicles'
+disagreement when they disagree more than their own uncertainties say (a Birge ratio), so a wind
+that is not uniform shows as an uncertain estimate.
+Pure bookkeeping on pymavlink messages: it opens nothing and can be fed from any link.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class WindOptions:
+    window: float = 12.0  # s of samples per vehicle
+    min_samples: int = 4
+    decorrelation: float = 1.0  # s between independent samples
+    sigma_floor: float = 0.1  # m/s
+    scale_span: float = math.radians(60.0)  # heading spread that lets the airspeed scale be fitted
+    wind_message_sigma: float = 0.5  # m/s, trust in a WIND message
+    max_pairing: float = 0.6  # s between a position report and the heading / airspeed it uses
+
+
+@dataclass(frozen=True)
+class WindEstimate:
+    """Wind (north, east, m/s: where the air moves to) and its 1-sigma uncertainty."""
+
+    north: float
+    east: float
+    sigma_north: float
+    sigma_east: float
+    vehicles: int  # vehicles that contributed
+    samples: int  # telemetry samples used
+    t: float  # s: latest sample time (vehicle clock)
+    per_vehicle: dict[int, tuple[float, float]] = field(default_factory=dict)
+    airspeed_scale: dict[int, float] = field(default_factory=dict)
+
+    @property
+    def vector(self) -> tuple[float, float]:
+        return (self.north, self.east)
+
+    @property
+    def sigma(self) -> float:
+        """Horizontal 1-sigma (m/s), the larger axis."""
+        return max(self.sigma_north, self.sigma_east)
+
+    @property
+    def speed(self) -> float:
+        return math.hypot(self.north, self.east)
+
+    @property
+    def from_direction(self) -> float:
+        """Degrees clockwise from north the wind blows from (meteorological)."""
+        return math.degrees(math.atan2(-self.east, -self.north)) % 360.0
+
+    def to_json(self) -> dict[str, Any]:
+        return {"north_mps": self.north, "east_mps": self.east, "sigma_north_mps": self.sigma_north,
+                "sigma_east_mps": self.sigma_east, "speed_mps": self.speed,
+                "from_deg": self.from_direction, "vehicles": self.vehicles, "samples": self.samples,
+                "t_s": self.t}
+
+
+@dataclass
+class _Sample:
+    t: float
+    vn: float
+    ve: float
+    va: float  # horizontal airspeed
+    psi: float
+
+
+class _VehicleWind:
+    """One vehicle's pairing of position, attitude and airspeed reports, and its fit."""
+
+    def __init__(self, options: WindOptions) -> None:
+        self.o = options
+        self.samples: deque[_Sample] = deque()
+        self.yaw: tuple[float, float] | None = None  # (t, rad)
+        self.hud: tuple[float, float, float] | None = None  # (t, airspeed, heading rad)
+        self.last_t = 0.0
+        self.wind_msg: deque[tuple[float, float, float]] = deque()  # (t, north, east)
+
+    def observe(self, msg: Any, t_wall: float | None) -> None:
+        kind = msg.get_type()
+        if kind == "ATTITUDE":
+            self.yaw = (msg.time_boot_ms / 1000.0, float(msg.yaw))
+        elif kind == "VFR_HUD":
+            t = self.last_t if t_wall is None else t_wall
+            self.hud = (t, float(msg.airspeed), math.radians(float(msg.heading)))
+        elif kind == "WIND":
+            frm = math.radians(float(msg.direction))
+            speed = float(msg.speed)
+            self.wind_msg.append((self.last_t, -speed * math.cos(frm), -speed * math.sin(frm)))
+        elif kind == "GLOBAL_POSITION_INT":
+            t = msg.time_boot_ms / 1000.0
+            self.last_t = t
+            if self.hud is None:
+                return
+            psi = None
+            if self.yaw is not None and abs(self.yaw[0] - t) <= self.o.max_pairing:
+                psi = self.yaw[1]
+            elif self.yaw is None:
+                psi = self.hud[2]
+            if psi is None:
+                return
+            vn, ve, vz = msg.vx / 100.0, msg.vy / 100.0, msg.vz / 100.0
+            va = self.hud[1]
+            vah = math.sqrt(max(va * va - vz * vz, 1.0))
+            self.samples.append(_Sample(t, vn, ve, vah, psi))
+        self._trim()
+
+    def _trim(self) -> None:
+        cut = self.last_t - self.o.window
+        while self.samples and self.samples[0].t < cut:
+            self.samples.popleft()
+        while self.wind_msg and self.wind_msg[0][0] < cut:
+            self.wind_msg.popleft()
+
+    def fit(self) -> tuple[np.ndarray, np.ndarray, float, int] | None:
+        """(wind (2,), covariance (2, 2), airspeed scale, samples) or None (too few samples)."""
+        o = self.o
+        est: list[tuple[np.ndarray, np.ndarray]] = []
+        scale = 1.0
+        n = len(self.samples)
+        if n >= o.min_samples:
+            arr = np.array([(s.t, s.vn, s.ve, s.va, s.psi) for s in self.samples])
+            t, vn, ve, va, psi = arr.T
+            dn, de = va * np.cos(psi), va * np.sin(psi)
+            c = np.exp(1j * psi).mean()
+            span = 2.0 * math.sqrt(max(0.0, -2.0 * math.log(max(abs(c), 1e-12))))  # ~ 2 circular std
+            y = np.concatenate([vn, ve])
+            if span >= o.scale_span:
+                a = np.zeros((2 * n, 3))
+                a[:n, 0], a[n:, 0] = dn, de
+                a[:n, 1], a[n:, 2] = 1.0, 1.0
+                x, *_ = np.linalg.lstsq(a, y, rcond=None)
+                scale, w = float(x[0]), x[1:]
+                resid = y - a @ x
+                dof = max(2 * n - 3, 1)
+            else:
+                w = np.array([np.mean(vn - dn), np.mean(ve - de)])
+                resid = np.concatenate([vn - dn - w[0], ve - de - w[1]])
+                dof = max(2 * n - 2, 1)
+            s2 = float(resid @ resid) / dof
+            independent = max(1.0, (t[-1] - t[0]) / o.decorrelation)
+            var = max(s2 / independent, o.sigma_floor ** 2)
+            est.append((np.asarray(w, dtype=float), np.eye(2) * var))
+        if self.wind_msg:
+            m = np.array([(wn, we) for _, wn, we in self.wind_msg]).mean(axis=0)
+            est.append((m, np.eye(2) * o.wind_message_sigma ** 2))
+        if not est:
+            return None
+        info = sum(np.linalg.inv(c) for _, c in est)
+        cov = np.linalg.inv(info)
+        w = cov @ sum(np.linalg.inv(c) @ m for m, c in est)
+        return w, cov, scale, n
+
+
+class FleetWindEstimator:
+    """Feed every vehicle's telemetry with `observe(uav, msg)`; `estimate()` fuses them."""
+
+    def __init__(self, options: WindOptions | None = None) -> None:
+        self.options = options or WindOptions()
+        self._vehicles: dict[int, _VehicleWind] = {}
+
+    def observe(self, uav: int, msg: Any, t_wall: float | None = None) -> None:
+        """One pymavlink message from vehicle `uav` (others than the four used are ignored)."""
+        if msg.get_type() not in ("GLOBAL_POSITION_INT", "ATTITUDE", "VFR_HUD", "WIND"):
+            return
+        v = self._vehicles.get(uav)
+        if v is None:
+            v = self._vehicles[uav] = _VehicleWind(self.options)
+        v.observe(msg, t_wall)
+
+    def reset(self) -> None:
+        """Forget every sample (after a known change of the air, or between flights)."""
+        self._vehicles.clear()
+
+    def estimate(self) -> WindEstimate | None:
+        """The fused estimate, or None before any vehicle has enough samples."""
+        fits = {u: f for u, v in self._vehicles.items() if (f := v.fit()) is not None}
+        if not fits:
+            return None
+        ws = np.array([f[0] for f in fits.values()])
+        infos = [np.linalg.inv(f[1]) for f in fits.values()]
+        info = sum(infos)
+        cov = np.linalg.inv(info)
+        w = cov @ sum(i @ x for i, x in zip(infos, ws, strict=True))
+        if len(fits) > 1:  # disagreement beyond the stated uncertainties inflates the result
+            chi2 = float(sum((x - w) @ i @ (x - w) for i, x in zip(infos, ws, strict=True)))
+            birge = chi2 / (2.0 * (len(fits) - 1))
+            if birge > 1.0:
+                cov = cov * birge
+        t = max(v.last_t for v in self._vehicles.values())
+        return WindEstimate(north=float(w[0]), east=float(w[1]), sigma_north=math.sqrt(cov[0, 0]),
+                            sigma_east=math.sqrt(cov[1, 1]), vehicles=len(fits),
+                            samples=sum(f[3] for f in fits.values()), t=t,
+                            per_vehicle={u: (float(f[0][0]), float(f[0][1])) for u, f in fits.items()},
+                            airspeed_scale={u: f[2] for u, f in fits.items()})

@@ -1,0 +1,108 @@
+"""Wind from telemetry: a SITL flight in a known wind, read over MAVLink on 127.0.0.1, and the
+estimator's arithmetic on hand-made messages (airspeed scale, WIND message, disagreement)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from rendezvous.mav.gcs.telemetry import TelemetryTap
+from rendezvous.mav.gcs.wind import FleetWindEstimator, WindOptions
+from rendezvous.mav.links import mavlink_module
+from rendezvous.mav.missions.build import build_missions
+from rendezvous.planner.scenario import load_scenario
+from rendezvous.sim.fleet import Fleet, FleetOptions
+
+from rendezvous.testing.synthetic import synthetic_plan
+
+RATES = {"GLOBAL_POSITION_INT": 4.0, "ATTITUDE": 4.0, "VFR_HUD": 4.0}
+
+
+def fly_and_estimate(scenario, wind, seconds):
+    missions = build_missions(synthetic_plan(scenario, seed=3))
+    est = FleetWindEstimator()
+    with Fleet(scenario, FleetOptions(base_port=0, speed=None, wind=wind, rates=RATES)) as fleet:
+        for v in fleet.vehicles:
+            v.on_mission_changed(0, missions[v.uav_id].items, 0.0)
+            assert v.on_mission_start(0, 0, 0.0) == 0
+        with TelemetryTap([(u, c) for u, c, _ in fleet.connections]) as tap:
+            fleet.service()
+            import time
+
+            deadline = time.monotonic() + 5.0
+            while not tap.poll(est.observe) and time.monotonic() < deadline:  # first datagrams
+                fleet.service()
+                fleet.wait_sockets(0.01)
+            while fleet.t < seconds:
+                fleet.step()
+                tap.poll(est.observe)
+            assert tap.received > 0
+    return est.estimate()
+
+
+def test_the_wind_of_a_sitl_flight_is_estimated_from_its_telemetry(configs):
+    s = load_scenario(configs / "paper-v-j3cub.toml").first(3)
+    wind = (3.0, -4.0)
+    e = fly_and_estimate(s, wind, 30.0)
+    assert e is not None and e.vehicles == 3
+    assert e.north == pytest.approx(wind[0], abs=0.4)
+    assert e.east == pytest.approx(wind[1], abs=0.4)
+    assert 0.0 < e.sigma < 0.5
+    assert abs(math.hypot(e.north - wind[0], e.east - wind[1])) < 3 * max(e.sigma, 0.15)
+
+
+def _msgs(t, vn, ve, psi, airspeed):
+    ml = mavlink_module()
+    ms = int(t * 1000)
+    return [ml.MAVLink_attitude_message(ms, 0.0, 0.0, psi, 0.0, 0.0, 0.0),
+            ml.MAVLink_vfr_hud_message(airspeed, math.hypot(vn, ve), int(math.degrees(psi) % 360), 50,
+                                       500.0, 0.0),
+            ml.MAVLink_global_position_int_message(ms, 0, 0, 0, 0, int(round(vn * 100)),
+                                                   int(round(ve * 100)), 0, 0)]
+
+
+def test_a_wrong_airspeed_scale_is_separated_from_the_wind_once_the_heading_varies():
+    wind, tas, scale = np.array([-5.0, 1.0]), 30.0, 1.067  # the sensor reads TAS / 1.067
+    est = FleetWindEstimator(WindOptions(window=60.0))
+    for k in range(60):
+        t = 0.5 * k
+        psi = 0.12 * t  # a slow turn through 200 degrees
+        vg = tas * np.array([math.cos(psi), math.sin(psi)]) + wind
+        for m in _msgs(t, vg[0], vg[1], psi, tas / scale):
+            est.observe(1, m)
+    e = est.estimate()
+    assert e is not None
+    assert e.airspeed_scale[1] == pytest.approx(scale, abs=0.01)
+    assert (e.north, e.east) == pytest.approx(tuple(wind), abs=0.05)
+
+
+def test_fleet_fusion_weighs_by_uncertainty_and_inflates_on_disagreement():
+    est = FleetWindEstimator()
+    rng = np.random.default_rng(0)
+    for uav, wind in ((1, (0.0, 5.0)), (2, (0.0, 5.0)), (3, (0.0, 5.0))):
+        for k in range(20):
+            t, psi = 0.5 * k, 0.3
+            vg = 30.0 * np.array([math.cos(psi), math.sin(psi)]) + wind + rng.normal(0, 0.05, 2)
+            for m in _msgs(t, vg[0], vg[1], psi, 30.0):
+                est.observe(uav, m)
+    agree = est.estimate()
+    assert agree.vehicles == 3 and agree.east == pytest.approx(5.0, abs=0.1)
+    for k in range(20):  # a fourth vehicle in a different air mass
+        t, psi = 0.5 * k, 0.3
+        vg = 30.0 * np.array([math.cos(psi), math.sin(psi)]) + (0.0, 9.0)
+        for m in _msgs(t, vg[0], vg[1], psi, 30.0):
+            est.observe(4, m)
+    split = est.estimate()
+    assert split.sigma_east > 3 * agree.sigma_east
+
+
+def test_an_ardupilot_wind_message_counts_as_that_vehicle_s_own_estimate():
+    ml = mavlink_module()
+    est = FleetWindEstimator()
+    est.observe(7, ml.MAVLink_global_position_int_message(1000, 0, 0, 0, 0, 3000, 0, 0, 0))
+    est.observe(7, ml.MAVLink_wind_message(180.0, 5.0, 0.0))  # from the south: blows north
+    e = est.estimate()
+    assert e is not None and e.samples == 0
+    assert (e.north, e.east) == pytest.approx((5.0, 0.0), abs=1e-6)
+    assert e.sigma == pytest.approx(0.5)
