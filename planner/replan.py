@@ -1,0 +1,356 @@
+"""In-flight replanning: the rest of the flight from every UAV's current state, in the wind now
+known, to the same rendezvous time, warm-started from the plan being flown.
+
+`replan(plan, t_measured, states, wind)`:
+1. the new plan takes effect at the first node of the plan's time grid at least `latency` seconds
+   after the measurement (`t_start = k0 h`), so the new trajectories continue the old grid and the
+   warm start is the old plan's nodes k0..K;
+2. every UAV's measured state (air-relative speed, course and flight-path angle, as the planner
+   models it) is predicted to t_start with the point-mass dynamics under the old plan's controls in
+   the new wind (`predict_states`);
+3. the remaining problem is the scenario from t_start: those states as initial states,
+   rendezvous time tf - t_start, K - k0 intervals, the new wind, the same assignment and terminal
+   course turns;
+4. the warm start keeps the old plan's ground path and re-derives the air-relative speed, course
+   and flight-path angle in the new wind (`rewind_nominal`), with the predicted initial state and
+   the terminal speed, course and angle blended in (`blend_ends`) and the controls that turn
+   them; the SCP runs
+   phase 2 only (avoidance on) from a trust region small in position (`trust0`), then the fine-grid
+   check and its repair rounds, as for a fresh plan (`rendezvous.planner.lowlevel`);
+5. only when that fails is the assignment reconsidered: the wind-aware (trochoidal) costs from the
+   predicted states (`rendezvous.planner.trochoid`) pick the best assignment and, if it differs,
+   the low level plans it from a Dubins guess; the better of the two results is returned.
+The result carries the remaining plan (`sub`, times from 0 at t_start), the whole-flight plan
+stitched from the old nodes before k0 and the new ones after (`plan`, for missions and reports),
+and what it cost.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+from rendezvous.planner.assignment import Assignment, cost_matrix, solve_hungarian, turning_radii
+from rendezvous.planner.dynamics import integrate_foh
+from rendezvous.planner.fine_check import fine_check, repair_margins
+from rendezvous.planner.lowlevel import FORMATION_TOLERANCE, LowLevelOptions, plan_for_assignment
+from rendezvous.planner.plan_io import Plan, Trajectory
+from rendezvous.planner.scenario import UAV, Scenario
+from rendezvous.planner.scp import ScpOptions, solve_scp, violation_summary
+from rendezvous.planner.solvers import make_backend
+from rendezvous.planner.transcription import Nominal, Transcription, TranscriptionOptions
+from rendezvous.planner.trochoid import wind_cost_matrix
+
+
+@dataclass(frozen=True)
+class ReplanOptions:
+    latency: float = 1.0  # s from the measurement to when new missions can take effect
+    min_intervals: int = 3  # fewer remaining intervals than this: too late to replan
+    # initial trust region (x, y, h, V, chi, gamma): small in position (the warm start is close),
+    # room in speed and angles for the terminal conditions the new wind moves
+    trust0: tuple[float, ...] = (80.0, 80.0, 20.0, 4.0, 0.4, 0.08)
+    max_iterations: int = 10
+    # (34)'s step tolerance: the replan stops at the first iterate that meets every constraint
+    # with a step below this (the old plan is close to optimal already; feasibility matters)
+    eps: tuple[float, ...] = (20.0, 20.0, 5.0, 1.0, 0.03, 0.02)
+    repair_rounds: int = 1
+    fine_dt: float = 0.1  # s, the fine-grid check's step
+    transcription: TranscriptionOptions = field(default_factory=TranscriptionOptions)
+    solver: str = "clarabel"
+    allow_reassignment: bool = True
+    # a plan that stops short of (34) is still flown when it is this close to consistent: the
+    # tracking autopilot absorbs a few metres of defect between nodes
+    flyable_defect: float = 3.0  # m of position defect
+    flyable_violation: float = 0.5  # m of separation / obstacle, m/s and rad of bounds at the nodes
+    flyable_energy: float = 0.03  # m/s^2 over the energy-rate band
+    flyable_formation: float = 4.0  # m, re-integrated formation error
+    speed_headroom: float | None = 1.0  # m/s kept from the speed limits; None: the scenario's
+    blend_start: int = 5  # nodes over which the initial deviation from the old plan fades out
+    blend_end: int = 8  # nodes over which the terminal speed, course, angle are blended in
+
+
+@dataclass
+class ReplanResult:
+    status: str  # "converged", or why not ("too_late", "max_iterations", "fine_check_failed", ...)
+    plan: Plan  # the whole flight: old nodes before k_start, new ones from it
+    sub: Plan  # the remaining flight only, its time 0 at t_start
+    t_measured: float
+    t_start: float
+    k_start: int
+    wind: tuple[float, float]
+    objective: float
+    iterations: int
+    solve_time: float  # s of wall time for the whole replan
+    cpu_time: float  # s of this process's CPU time for it (what it costs on a machine of its own)
+    solver_time: float  # s inside the convex solver
+    assignment_changed: bool
+    predicted: dict[int, np.ndarray]  # UAV id -> predicted state at t_start
+    messages: list[str] = field(default_factory=list)
+
+    @property
+    def converged(self) -> bool:
+        return self.status == "converged"
+
+    @property
+    def usable(self) -> bool:
+        """Converged, or close enough to be flown (see ReplanOptions.flyable_*)."""
+        return self.status in ("converged", "flyable")
+
+    def summary(self) -> dict[str, Any]:
+        return {"t_measured_s": self.t_measured, "t_start_s": self.t_start, "status": self.status,
+                "wind_mps": list(self.wind), "objective": self.objective,
+                "iterations": self.iterations, "solve_time_s": self.solve_time,
+                "cpu_time_s": self.cpu_time,
+                "solver_time_s": self.solver_time, "assignment_changed": self.assignment_changed,
+                "assignment": self.plan.assignment, "messages": list(self.messages)}
+
+
+def _wrap_to(angle: float, near: float) -> float:
+    return near + math.remainder(angle - near, 2.0 * math.pi)
+
+
+def start_node(plan: Plan, t_measured: float, latency: float) -> int:
+    """First node of the plan's grid at least `latency` s after `t_measured`."""
+    t = plan.trajectories[0].t
+    return int(np.searchsorted(t, t_measured + latency - 1e-6))
+
+
+def predict_states(plan: Plan, t_measured: float, states: dict[int, np.ndarray], t_start: float,
+                   wind: tuple[float, float]) -> dict[int, np.ndarray]:
+    """Measured states (x, y, h, V, chi, gamma; air-relative) propagated to `t_start` under the
+    plan's controls (linear between its nodes) in `wind`."""
+    if t_start <= t_measured + 1e-9:
+        return {u: np.asarray(s, dtype=float).copy() for u, s in states.items()}
+    ids = [tr.id for tr in plan.trajectories]
+    tn = plan.trajectories[0].t
+    grid = np.array([t_measured, t_start])
+    u = np.array([[[np.interp(tt, tn, plan.trajectory(i).controls[:, c]) for c in range(3)]
+                   for tt in grid] for i in ids])
+    s0 = np.array([states[i] for i in ids], dtype=float)
+    w = np.array(wind, dtype=float) if any(wind) else None
+    _, x = integrate_foh(s0, u, grid, 0.1, w)
+    return {i: x[n, -1].copy() for n, i in enumerate(ids)}
+
+
+def rewind_nominal(states: np.ndarray, t: np.ndarray, old_wind: tuple[float, float],
+                   new_wind: tuple[float, float], limits: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The same ground path in another wind: air-relative V, chi, gamma from the ground velocity
+    (the old air velocity plus the old wind) less the new wind, and the controls that turn them."""
+    S = np.array(states, dtype=float)
+    V, chi, gam = S[..., 3], S[..., 4], S[..., 5]
+    g = np.stack([V * np.cos(gam) * np.cos(chi) + old_wind[0], V * np.cos(gam) * np.sin(chi)
+                  + old_wind[1], V * np.sin(gam)], axis=-1)
+    a = g.copy()
+    a[..., 0] -= new_wind[0]
+    a[..., 1] -= new_wind[1]
+    va = np.linalg.norm(a, axis=-1)
+    chi_new = chi + np.angle(np.exp(1j * (np.arctan2(a[..., 1], a[..., 0]) - chi)))
+    gam_new = np.arcsin(np.clip(a[..., 2] / np.maximum(va, 1e-6), -1.0, 1.0))
+    S[..., 3], S[..., 4], S[..., 5] = va, chi_new, gam_new
+    return S, controls_of(S, t, limits)
+
+
+def blend_ends(S: np.ndarray, start: np.ndarray, terminal: np.ndarray, n_start: int, n_end: int
+               ) -> np.ndarray:
+    """The nominal (N, K+1, 6) moved to begin at `start` (N, 6), its deviation fading out over
+    `n_start` nodes, and to end at the terminal (h, V, chi, gamma) `terminal` (N, 4), fading in
+    over the last `n_end` nodes: the initial and terminal conditions then hold at the nominal,
+    inside any trust region."""
+    S = S.copy()
+    k1 = S.shape[1]
+    k = np.arange(k1)
+    w0 = np.clip(1.0 - k / max(n_start, 1), 0.0, 1.0)
+    S += (start - S[:, 0])[:, None, :] * w0[None, :, None]
+    w1 = np.clip(1.0 - (k1 - 1 - k) / max(n_end, 1), 0.0, 1.0)
+    S[..., 2:] += (terminal - S[:, -1, 2:])[:, None, :] * w1[None, :, None]
+    S[:, 0] = start
+    return S
+
+
+def controls_of(S: np.ndarray, t: np.ndarray, limits: Any) -> np.ndarray:
+    """Controls (N, K+1, 3) that turn the nominal's V, chi, gamma (finite differences), within
+    the limits."""
+    V, chi, gam = S[..., 3], S[..., 4], S[..., 5]
+    U = np.stack([np.gradient(V, t, axis=-1), V * np.cos(gam) * np.gradient(chi, t, axis=-1),
+                  V * np.gradient(gam, t, axis=-1)], axis=-1)
+    return np.clip(U, limits.u_min, limits.u_max)
+
+
+def terminal_targets(scenario: Scenario, points: tuple[int, ...], turns: np.ndarray) -> np.ndarray:
+    """Terminal (h, V, chi, gamma) of each UAV (N, 4), chi at its multiple of 2 pi (as the
+    transcription's terminal equalities)."""
+    f = scenario.final
+    return np.array([(f.altitude + scenario.formation.offsets[j, 2], f.speed,
+                      f.course + 2.0 * np.pi * turns[i], f.flight_path_angle)
+                     for i, j in enumerate(points)])
+
+
+def remaining_scenario(scenario: Scenario, t_start: float, intervals: int,
+                       initial: dict[int, np.ndarray], wind: tuple[float, float],
+                       headroom: float | None = None) -> Scenario:
+    """The scenario of the rest of the flight: these initial states, the time left, the wind.
+    The speed headroom (kept for a wind the plan does not know) is `headroom` unless None, and it
+    shrinks where a UAV's current speed lies inside it (it must stay feasible
+    at the first node)."""
+    uavs = tuple(UAV(id=u.id, position=tuple(float(v) for v in initial[u.id][:3]),  # type: ignore
+                     speed=float(initial[u.id][3]), course=float(initial[u.id][4]),
+                     flight_path_angle=float(initial[u.id][5])) for u in scenario.uavs)
+    lim = scenario.limits if headroom is None else replace(scenario.limits, speed_headroom=headroom)
+    lo, hi = lim.speed
+    room = min(min(u.speed - lo, hi - u.speed) for u in uavs) - 1.0
+    limits = lim if room >= lim.speed_headroom else replace(lim, speed_headroom=max(0.0, room))
+    return scenario.with_changes(rendezvous_time=scenario.rendezvous_time - t_start,
+                                 intervals=intervals, uavs=uavs, wind=(float(wind[0]), float(wind[1])),
+                                 limits=limits)
+
+
+def _course_turns(plan: Plan, scenario: Scenario) -> np.ndarray:
+    turns = plan.extra.get("course_turns")
+    if turns is not None and len(turns) == scenario.n:
+        return np.asarray(turns, dtype=float)
+    end = np.array([tr.states[-1, 4] for tr in plan.trajectories])
+    return np.round((end - scenario.final.course) / (2.0 * np.pi))
+
+
+def _solve(sub: Scenario, points: tuple[int, ...], nominal: Nominal, turns: np.ndarray,
+           o: ReplanOptions) -> tuple[str, Nominal, float, int, float, list[str]]:
+    """Warm-started phase-2 SCP, fine check and repair rounds on the remaining scenario."""
+    tr = Transcription(sub, points, o.transcription, course_turns=turns)
+    scp = ScpOptions(two_phase=False, trust0=o.trust0, phase2_trust_scale=1.0, eps=o.eps,
+                     max_iterations=o.max_iterations, solver=o.solver)
+    backend = make_backend(o.solver)
+    res = solve_scp(tr, nominal, scp, backend=backend)
+    iterations, solver_time = len(res.iterations), res.solve_time
+    check = fine_check(sub, points, res.nominal.states, res.nominal.controls, o.fine_dt)
+    messages: list[str] = []
+    repairs = 0
+    while res.converged and not check.passes(sub, FORMATION_TOLERANCE) and repairs < o.repair_rounds:
+        if not repair_margins(tr, check):
+            break
+        repairs += 1
+        messages.append(f"repair round {repairs}: " + "; ".join(check.failures(sub)))
+        again = solve_scp(tr, res.nominal, replace(scp, phase2_trust_scale=0.2,
+                                                   max_iterations=max(6, o.max_iterations // 2)),
+                          backend=backend)
+        iterations += len(again.iterations)
+        solver_time += again.solve_time
+        res = again
+        check = fine_check(sub, points, res.nominal.states, res.nominal.controls, o.fine_dt)
+    status = res.status
+    if status == "converged" and not check.passes(sub, FORMATION_TOLERANCE):
+        status = "fine_check_failed"
+        messages += check.failures(sub)
+    if status != "converged":
+        v = violation_summary(tr, res.nominal)
+        fine_ok = (check.formation_error <= o.flyable_formation
+                   and check.separation_short <= o.flyable_violation
+                   and check.min_clearance >= sub.limits.obstacle_margin - o.flyable_violation)
+        if (v["defect_position_m"] <= o.flyable_defect and v["state"] <= o.flyable_violation
+                and v.get("separation", 0.0) <= o.flyable_violation
+                and v.get("obstacle", 0.0) <= o.flyable_violation
+                and v.get("energy", 0.0) <= o.flyable_energy and fine_ok):
+            messages.append(f"flyable after {status}: defect {v['defect_position_m']:.2f} m, "
+                            f"formation {check.formation_error:.2f} m, separation short "
+                            f"{check.separation_short:.2f} m")
+            status = "flyable"
+        else:
+            messages.append(f"{status}: defect {v['defect_position_m']:.2f} m, bounds {v['state']:.2f}, "
+                            f"separation "
+                            f"{v.get('separation', 0.0):.2f} m, obstacle {v.get('obstacle', 0.0):.2f} m, "
+                            f"energy {v.get('energy', 0.0):.3f}, fine formation "
+                            f"{check.formation_error:.2f} m")
+    return status, res.nominal, res.objective, iterations, solver_time, messages
+
+
+def wind_assignment(sub: Scenario) -> Assignment:
+    """The assignment of least total trochoidal length in the remaining scenario's wind."""
+    costs = cost_matrix(sub)  # still-air costs: their paths make the guess of a new assignment
+    v = np.array([u.speed for u in sub.uavs])
+    lengths = wind_cost_matrix(costs.starts, costs.goals, turning_radii(sub), v, sub.wind)
+    points, total = solve_hungarian(lengths)
+    return Assignment(points=points, total_length=total, costs=costs, solver="hungarian-trochoid")
+
+
+def replan(plan: Plan, t_measured: float, states: dict[int, np.ndarray], wind: tuple[float, float],
+           options: ReplanOptions | None = None) -> ReplanResult:
+    """Replan the rest of `plan` from `states` measured at `t_measured` (see the module docstring)."""
+    o = options or ReplanOptions()
+    t0, c0 = time.perf_counter(), time.process_time()
+    s = plan.scenario
+    tr0 = plan.trajectories[0]
+    t_nodes = tr0.t
+    k0 = start_node(plan, t_measured, o.latency)
+    K = len(t_nodes) - 1
+    wind = (float(wind[0]), float(wind[1]))
+    ids = [tr.id for tr in plan.trajectories]
+    if K - k0 < o.min_intervals:
+        return ReplanResult("too_late", plan, plan, t_measured, float(t_nodes[min(k0, K)]), k0, wind,
+                            plan.objective, 0, time.perf_counter() - t0,
+                            time.process_time() - c0, 0.0, False, {},
+                            [f"{K - k0} intervals left, fewer than {o.min_intervals}"])
+    t_start = float(t_nodes[k0])
+    predicted = predict_states(plan, t_measured, states, t_start, wind)
+    S_old = np.array([plan.trajectory(i).states for i in ids])
+    for n, i in enumerate(ids):  # the course near the old plan's, at the same multiple of 2 pi
+        predicted[i][4] = _wrap_to(float(predicted[i][4]), float(S_old[n, k0, 4]))
+    # the scenario in the plan's UAV order
+    order = [s.uav_index(i) for i in ids]
+    s_ordered = s.with_changes(uavs=tuple(s.uavs[k] for k in order))
+    sub = remaining_scenario(s_ordered, t_start, K - k0, predicted, wind, o.speed_headroom)
+    points = tuple(plan.trajectory(i).point - 1 for i in ids)
+    turns = _course_turns(plan, s_ordered)
+    t_sub = t_nodes[k0:] - t_start
+    start = np.array([predicted[i] for i in ids])
+    S, _ = rewind_nominal(S_old[:, k0:], t_sub, plan.scenario.wind, wind, s.limits)
+    S = blend_ends(S, start, terminal_targets(sub, points, turns), o.blend_start, o.blend_end)
+    formation = np.asarray(plan.extra.get("formation_reference", s.zone.center), dtype=float)
+    nominal = Nominal(S, controls_of(S, t_sub, s.limits), formation)
+    status, nom, objective, iterations, solver_time, messages = _solve(sub, points, nominal, turns, o)
+    changed = False
+    if status not in ("converged", "flyable") and o.allow_reassignment:
+        alt = wind_assignment(sub)
+        if alt.points != points:
+            messages.append("assignment reconsidered in the wind: " + ", ".join(
+                f"UAV {i} -> P{p + 1}" for i, p in zip(ids, alt.points, strict=True)))
+            low = plan_for_assignment(sub, alt, LowLevelOptions(transcription=o.transcription,
+                                                                scp=ScpOptions(solver=o.solver)))
+            iterations += len(low.iterations)
+            solver_time += low.solve_time
+            if low.status == "converged":  # noqa: SIM102
+                status, nom, objective, points, changed = (low.status, low.nominal, low.objective,
+                                                           alt.points, True)
+                messages += low.messages
+    sub_plan = Plan(scenario=sub, status=status, objective=objective,
+                    trajectories=[Trajectory(id=i, point=points[n] + 1, t=t_sub.copy(),
+                                             states=nom.states[n].copy(),
+                                             controls=nom.controls[n].copy())
+                                  for n, i in enumerate(ids)],
+                    extra={"course_turns": turns.tolist(), "formation_reference":
+                           nom.formation.tolist(), "replanned_from_s": t_start})
+    whole = stitch(plan, sub_plan, k0)
+    return ReplanResult(status=status, plan=whole, sub=sub_plan, t_measured=t_measured,
+                        t_start=t_start, k_start=k0, wind=wind, objective=objective,
+                        iterations=iterations, solve_time=time.perf_counter() - t0,
+                        cpu_time=time.process_time() - c0,
+                        solver_time=solver_time, assignment_changed=changed, predicted=predicted,
+                        messages=messages)
+
+
+def stitch(plan: Plan, sub: Plan, k0: int) -> Plan:
+    """The whole flight: `plan`'s nodes before k0, `sub`'s from k0 (the same grid); the scenario
+    is the original one with the new wind (what the rest of the flight is planned in)."""
+    trs = []
+    for tr in plan.trajectories:
+        new = sub.trajectory(tr.id)
+        trs.append(Trajectory(id=tr.id, point=new.point, t=tr.t.copy(),
+                              states=np.vstack([tr.states[:k0], new.states]),
+                              controls=np.vstack([tr.controls[:k0], new.controls])))
+    extra = dict(plan.extra)
+    extra.update({"course_turns": sub.extra.get("course_turns"),
+                  "formation_reference": sub.extra.get("formation_reference"),
+                  "replanned_from_s": sub.extra.get("replanned_from_s")})
+    return Plan(scenario=plan.scenario.with_changes(wind=sub.scenario.wind), status=sub.status,
+                objective=plan.objective, trajectories=trs, iterations=[], timing={}, extra=extra)
