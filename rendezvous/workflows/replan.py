@@ -1,0 +1,337 @@
+"""The in-flight replanning loop on the in-process SITL fleet: estimate the wind, replan the rest,
+hand over the changed missions, report every replan.
+
+`fly_replanning(scenario, out, options)`:
+1. plans the scenario in the wind it states (`rendezvous.planner.hierarchy.plan`) and builds every
+   UAV's timed mission (`rendezvous.mav.missions.build`);
+2. builds the lockstep fleet in-process (`rendezvous.sim.fleet.Fleet`, MAVLink endpoints on
+   127.0.0.1) in the air of the flight (`options.wind`, optionally stepping to `options.wind_step`
+   at a time: air the planner does not know), and starts every mission at t = 0;
+3. reads every vehicle's telemetry over MAVLink (`rendezvous.mav.gcs.telemetry.TelemetryTap`) into
+   the fleet wind estimator (`rendezvous.mav.gcs.wind`), and every `check_every` seconds decides
+   whether to replan (`decide`): when the estimate is certain enough and differs from the wind the
+   current plan assumes by more than `wind_change`, or when the current plan flown in the estimated
+   wind is predicted to miss the formation or the separation (`predict_miss`);
+4. a replan (`rendezvous.planner.replan.replan`) starts from the states measured from the same
+   telemetry (position, ground velocity less the wind, airspeed), takes effect at the first plan
+   node at least `latency` s later; the simulated clock runs on to that node, and each vehicle
+   whose trajectory changed gets its new mission there, started at its first item in AUTO. The
+   hand-over uses the vehicle's Python API (`on_mission_changed` + `on_mission_start`): our SITL
+   vehicle switches to LOITER on a mission received in AUTO, so an upload over MAVLink would
+   need the take-over-in-AUTO behaviour first. A vehicle listed in `refuse` (a test of a vehicle
+   that does not take its new mission) keeps its old mission; that is recorded.
+5. flies to the rendezvous time plus `verify.margin_after`, and writes report.json (the flight
+   report of `rendezvous.sim.report` against the plan as last replanned, plus `replans`: time,
+   trigger, wind estimate, objective, solve time, vehicles updated), flight.csv, flight.png and
+   replans.png (wind estimate and replans against time).
+With `enabled=False` the same loop flies without replanning (the baseline, in the same run).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rendezvous.planner.plan_io import Plan
+from rendezvous.planner.scenario import Scenario
+
+TELEMETRY_RATES = {"GLOBAL_POSITION_INT": 4.0, "ATTITUDE": 4.0, "VFR_HUD": 4.0, "HEARTBEAT": 1.0,
+                   "SYS_STATUS": 0.2, "MISSION_CURRENT": 1.0, "HOME_POSITION": 0.2}
+
+
+@dataclass(frozen=True)
+class ReplanLoopOptions:
+    enabled: bool = True
+    wind: tuple[float, float] | None = None  # the flight's air (north, east m/s); None: [sim] wind
+    wind_step: tuple[float, tuple[float, float]] | None = None  # (t, wind): the air changes at t
+    first_after: float = 5.0  # s of telemetry before the first replan
+    min_interval: float = 8.0  # s between replans
+    check_every: float = 1.0  # s between decisions
+    wind_change: float = 1.0  # m/s between the estimate and the plan's wind that triggers
+    sigma_max: float = 0.5  # m/s: a less certain estimate waits
+    predict_formation: float = 15.0  # m: predicted formation error that triggers
+    latency: float = 1.0  # s from the measurement to the hand-over (at least)
+    max_replans: int = 4
+    refuse: tuple[int, ...] = ()  # UAVs that do not take a new mission (tests)
+    replan_options: Any = None  # rendezvous.planner.replan.ReplanOptions
+    pictures: bool = True
+    quiet: bool = True
+
+
+@dataclass
+class ReplanFlight:
+    out: Path
+    plan: Plan  # the first plan
+    final_plan: Plan  # the plan as last replanned (the whole flight)
+    report: dict[str, Any]
+    log: Any
+    replans: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def passed(self) -> bool:
+        return bool(self.report["pass"])
+
+
+def _say(o: ReplanLoopOptions, text: str) -> None:
+    if not o.quiet:
+        import sys
+
+        print(text, file=sys.stderr, flush=True)
+
+
+class _Telemetry:
+    """The latest position report of every vehicle, as local states, plus the wind estimator."""
+
+    def __init__(self, frame: Any, estimator: Any) -> None:
+        self.frame = frame
+        self.estimator = estimator
+        self.gpi: dict[int, Any] = {}
+        self.hud: dict[int, Any] = {}
+
+    def __call__(self, uav: int, msg: Any) -> None:
+        kind = msg.get_type()
+        if kind == "GLOBAL_POSITION_INT":
+            self.gpi[uav] = msg
+        elif kind == "VFR_HUD":
+            self.hud[uav] = msg
+        self.estimator.observe(uav, msg)
+
+    def states(self, wind: tuple[float, float]) -> tuple[float, dict[int, np.ndarray]]:
+        """(time of the oldest report, UAV id -> (x, y, h, V, chi, gamma) air-relative)."""
+        out, times = {}, []
+        for u, m in self.gpi.items():
+            x, y, h = self.frame.to_local(m.lat / 1e7, m.lon / 1e7, m.alt / 1000.0)
+            vn, ve, vu = m.vx / 100.0, m.vy / 100.0, -m.vz / 100.0
+            an, ae = vn - wind[0], ve - wind[1]
+            hud = self.hud.get(u)
+            v = math.sqrt(an * an + ae * ae + vu * vu)
+            if hud is not None and hud.airspeed > 1.0:
+                v = float(hud.airspeed)
+            out[u] = np.array([x, y, h, v, math.atan2(ae, an),
+                               math.asin(max(-1.0, min(1.0, vu / max(v, 1.0))))])
+            times.append(m.time_boot_ms / 1000.0)
+        return (min(times) if times else 0.0), out
+
+
+def predict_miss(plan: Plan, t: float, states: dict[int, np.ndarray]) -> tuple[float, float]:
+    """(formation error m, minimum separation m) the current plan is heading for, from how far
+    each UAV is from it now: the deviations, less their common part (which moves the formation
+    as a whole), kept to the end, and the planned distances of every pair at the remaining nodes
+    less the two UAVs' relative deviation (the tracking autopilot holds a deviation, it does not
+    grow it open loop)."""
+    from rendezvous.sim.report import pair_distances
+
+    ids = [tr.id for tr in plan.trajectories]
+    tn = plan.trajectories[0].t
+    planned_now = np.array([[np.interp(t, tn, plan.trajectory(i).states[:, c]) for c in range(3)]
+                            for i in ids])
+    dev = np.array([states[i][:3] for i in ids]) - planned_now
+    form = float(np.max(np.linalg.norm(dev - dev.mean(axis=0), axis=1)))
+    k = int(np.searchsorted(tn, t))
+    if len(ids) < 2 or k >= len(tn):
+        return form, math.inf
+    p = np.moveaxis(np.array([plan.trajectory(i).states[k:, :3] for i in ids]), 0, 1)  # (M, N, 3)
+    d, ii, jj = pair_distances(p)
+    rel = np.linalg.norm(dev[ii] - dev[jj], axis=1)
+    return form, float(np.min(d - rel[None, :]))
+
+
+def _changed(old: Plan, new: Plan, k0: int, tol: float = 1.0) -> list[int]:
+    out = []
+    for tr in new.trajectories:
+        a = old.trajectory(tr.id).states[k0:, :3]
+        if float(np.max(np.linalg.norm(a - tr.states[k0:, :3], axis=1))) > tol:
+            out.append(tr.id)
+    return out
+
+
+def mixed_plan(old: Plan, new: Plan, keep: list[int]) -> Plan:
+    """`new`, except the trajectories of the UAVs in `keep`, which stay `old`'s."""
+    if not keep:
+        return new
+    trs = [old.trajectory(tr.id) if tr.id in keep else tr for tr in new.trajectories]
+    return Plan(scenario=new.scenario, status=new.status, objective=new.objective, trajectories=trs,
+                iterations=new.iterations, timing=new.timing, extra=dict(new.extra))
+
+
+def _shifted(plan: Plan, t_start: float, like: Plan) -> Plan:
+    """`plan`'s trajectories from t_start on, on `like`'s time axis (which starts there)."""
+    from rendezvous.planner.plan_io import Trajectory
+
+    trs = []
+    for tr in plan.trajectories:
+        k = int(np.searchsorted(tr.t, t_start - 1e-9))
+        trs.append(Trajectory(id=tr.id, point=tr.point, t=tr.t[k:] - t_start,
+                              states=tr.states[k:].copy(), controls=tr.controls[k:].copy()))
+    return Plan(scenario=like.scenario, status=plan.status, objective=plan.objective, trajectories=trs)
+
+
+def _planned_track(plans: list[tuple[float, Plan]], dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The planned continuous trajectories of a replanned flight: each plan's re-integrated track
+    (`rendezvous.sim.report.planned_track` of its remaining part) from its start time on."""
+    from rendezvous.sim.report import planned_track
+
+    t_all, s_all = planned_track(plans[0][1], dt)
+    for t_start, sub in plans[1:]:
+        t_sub, s_sub = planned_track(sub, dt)
+        t_sub = t_sub + t_start
+        keep = t_all < t_start - 1e-9
+        t_all = np.concatenate([t_all[keep], t_sub])
+        s_all = np.concatenate([s_all[:, keep], s_sub], axis=1)
+    return t_all, s_all
+
+
+def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptions | None = None,
+                   plan: Plan | None = None) -> ReplanFlight:
+    """Plan, fly in-process with the replanning loop, report into `out` (see the module docstring)."""
+    from rendezvous.infra.output import write_json
+    from rendezvous.mav.gcs.telemetry import TelemetryTap
+    from rendezvous.mav.gcs.wind import FleetWindEstimator
+    from rendezvous.mav.missions.build import build_missions
+    from rendezvous.planner.hierarchy import plan as make_plan
+    from rendezvous.planner.replan import ReplanOptions, replan
+    from rendezvous.sim.fleet import Fleet, FleetOptions
+    from rendezvous.sim.localframe import LocalFrame
+    from rendezvous.sim.report import flight_report
+
+    o = options or ReplanLoopOptions()
+    ropts = o.replan_options or ReplanOptions(latency=o.latency)
+    out = Path(out)
+    t_wall = time.perf_counter()
+    first = plan or make_plan(scenario)
+    current = first
+    missions = build_missions(first)
+    tf = scenario.rendezvous_time
+    end = tf + scenario.verify.margin_after
+    wind0 = o.wind if o.wind is not None else scenario.flight_wind
+    fopts = FleetOptions(base_port=0, speed=None, wind=wind0, rates=TELEMETRY_RATES)
+    replans: list[dict[str, Any]] = []
+    estimates: list[tuple[float, float, float, float]] = []  # t, north, east, sigma
+    segments: list[tuple[float, Plan]] = [(0.0, first)]
+    last_switch: dict[int, float] = {}
+    seqs = {u: m.rendezvous_seq for u, m in missions.items()}
+    estimator = FleetWindEstimator()
+    frame = LocalFrame(scenario.origin.lat, scenario.origin.lon, scenario.origin.alt)
+    tele = _Telemetry(frame, estimator)
+    with Fleet(scenario, fopts) as fleet:
+        by_id = {v.uav_id: v for v in fleet.vehicles}
+        for v in fleet.vehicles:
+            v.on_mission_changed(0, missions[v.uav_id].items, 0.0)
+            if v.on_mission_start(0, 0, 0.0) != 0:
+                raise RuntimeError(f"UAV {v.uav_id} refused its mission at t = 0")
+        with TelemetryTap([(u, c) for u, c, _ in fleet.connections]) as tap:
+            deadline = time.monotonic() + 10.0
+            while not tap.poll(tele) and time.monotonic() < deadline:  # the first datagrams
+                fleet.service()
+                fleet.wait_sockets(0.01)
+            stepped = False
+            next_check = o.check_every
+            last_replan = -math.inf
+            pending: tuple[Any, dict[int, Any], list[int], dict[str, Any]] | None = None
+            while fleet.t < end - 1e-9:
+                fleet.step()
+                if o.wind_step is not None and not stepped and fleet.t >= o.wind_step[0] - 1e-9:
+                    for v in fleet.vehicles:
+                        v.aircraft.set_wind(o.wind_step[1])
+                    stepped = True
+                if fleet.steps % 5 == 0:
+                    tap.poll(tele)
+                if pending is not None and fleet.t >= pending[0].t_start - 1e-9:
+                    r, new_missions, changed, record = pending
+                    taken, refused = [], []
+                    for u in changed:
+                        if u in o.refuse:
+                            refused.append(u)
+                            continue
+                        v = by_id[u]
+                        v.on_mission_changed(0, new_missions[u].items, fleet.t)
+                        if v.on_mission_start(0, 0, fleet.t) == 0:
+                            taken.append(u)
+                            last_switch[u] = fleet.t
+                            seqs[u] = new_missions[u].rendezvous_seq
+                        else:
+                            refused.append(u)
+                    record.update(vehicles_updated=taken, vehicles_refused=refused,
+                                  switched_at_s=fleet.t)
+                    # the refusing vehicles fly their old missions: the plan now flown mixes them
+                    current = mixed_plan(current, r.plan, refused)
+                    segments.append((r.t_start, mixed_plan(_shifted(current, r.t_start, r.sub), r.sub,
+                                                           refused)))
+                    pending = None
+                if fleet.t < next_check - 1e-9:
+                    continue
+                next_check += o.check_every
+                est = estimator.estimate()
+                if est is not None:
+                    estimates.append((fleet.t, est.north, est.east, est.sigma))
+                if not o.enabled or pending is not None or est is None or len(replans) >= o.max_replans:
+                    continue
+                trigger = decide(o, fleet.t, last_replan, est, current, tele)
+                if trigger is None:
+                    continue
+                t_meas, states = tele.states(est.vector)
+                r = replan(current, t_meas, states, est.vector, ropts)
+                last_replan = fleet.t
+                record = {"t_s": fleet.t, "trigger": trigger, "wind_estimate": est.to_json(),
+                          **r.summary(), "vehicles_updated": [], "vehicles_refused": []}
+                replans.append(record)
+                _say(o, f"t = {fleet.t:.1f} s: replan ({trigger}): {r.status}, "
+                        f"{r.solve_time:.2f} s wall, {r.cpu_time:.2f} s CPU")
+                if not r.usable:
+                    continue
+                new_missions = build_missions(r.sub)
+                changed = _changed(current, r.plan, r.k_start)
+                record["vehicles_changed"] = changed
+                pending = (r, new_missions, changed, record)
+        log = fleet.flight_log()
+    # the rendezvous item of each UAV's last mission, reached after its last switch
+    for u, t_sw in last_switch.items():
+        log.reached[u] = [e for e in log.reached.get(u, []) if e[0] >= t_sw - 1e-9]
+    planned = _planned_track(segments, 1.0 / log.rate)
+    flight = {"airframe": scenario.sim.airframe, "wind_mps": list(wind0),
+              "wind_step": ([o.wind_step[0], list(o.wind_step[1])] if o.wind_step else None),
+              "planned_wind_mps": list(first.scenario.wind), "replanning": o.enabled,
+              "mission_handover": "in-process (on_mission_changed + on_mission_start)"}
+    report = flight_report(current, log, scenario.verify, scenario.separation, seqs,
+                           {"total_s": time.perf_counter() - t_wall}, flight, planned)
+    report["replans"] = replans
+    report["wind_estimates"] = [{"t_s": t, "north_mps": n, "east_mps": e, "sigma_mps": s}
+                                for t, n, e, s in estimates]
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "report.json", report)
+    log.write_csv(out / "flight.csv")
+    if o.pictures:
+        from rendezvous.plots.flight import plot_flight_report
+        from rendezvous.plots.replan import plot_replans
+
+        plot_flight_report(current, log, report, out / "flight.png", planned)
+        plot_replans(report, out / "replans.png")
+    return ReplanFlight(out=out, plan=first, final_plan=current, report=report, log=log,
+                        replans=replans)
+
+
+def decide(o: ReplanLoopOptions, t: float, last_replan: float, est: Any, plan: Plan,
+           tele: _Telemetry) -> str | None:
+    """Why to replan now, or None."""
+    if t < o.first_after or t - last_replan < o.min_interval or est.sigma > o.sigma_max:
+        return None
+    if t > plan.scenario.rendezvous_time - 4.0 * plan.scenario.step:  # too late to change much
+        return None
+    planned = plan.scenario.wind
+    diff = math.hypot(est.north - planned[0], est.east - planned[1])
+    if diff > o.wind_change:
+        return f"wind {est.north:+.1f} {est.east:+.1f} m/s differs by {diff:.1f} m/s from the plan's"
+    t_meas, states = tele.states(est.vector)
+    if len(states) < plan.scenario.n:
+        return None
+    form, sep = predict_miss(plan, t_meas, states)
+    if form > o.predict_formation:
+        return f"predicted formation error {form:.1f} m"
+    if sep < plan.scenario.separation:
+        return f"predicted separation {sep:.1f} m"
+    return None
