@@ -1,0 +1,129 @@
+"""The replanning loop. Slow (`pytest -m slow`): the issue's flights on the in-process SITL fleet,
+paper V formation of 7 J3Cubs, 5 m/s from the south that the planner does not know: without
+replanning two UAVs come closer than R, with it separation, formation and timing hold; a vehicle
+that refuses its new mission keeps the old one. Fast: the decisions on hand-made states."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from rendezvous.mav.gcs.wind import WindEstimate
+from rendezvous.planner.hierarchy import plan as make_plan
+from rendezvous.planner.scenario import load_scenario
+
+from rendezvous.infra.resources import config_path
+from rendezvous.testing.synthetic import synthetic_plan
+from rendezvous.workflows.replan import (
+    ReplanLoopOptions,
+    _Telemetry,
+    decide,
+    fly_replanning,
+    mixed_plan,
+    predict_miss,
+)
+
+SOUTHERLY = (5.0, 0.0)  # from the south: the air moves north
+
+
+@pytest.fixture(scope="module")
+def v():
+    s = load_scenario(config_path("paper-v-j3cub.toml"))
+    p = make_plan(s)
+    assert p.converged
+    return s, p
+
+
+@pytest.mark.slow
+def test_a_windy_flight_that_loses_separation_keeps_it_with_replanning(v, tmp_path):
+    s, p = v
+    base = fly_replanning(s, tmp_path / "baseline", ReplanLoopOptions(enabled=False, wind=SOUTHERLY),
+                          plan=p)
+    assert base.report["min_separation_m"]["value"] < s.separation  # the problem is real
+    assert base.report["replans"] == []
+    res = fly_replanning(s, tmp_path / "replan", ReplanLoopOptions(wind=SOUTHERLY), plan=p)
+    rep = res.report
+    assert rep["min_separation_m"]["value"] >= s.separation
+    assert rep["formation_error_m"]["max"] <= 5.0
+    assert rep["arrival_spread_s"] <= 0.3
+    assert rep["min_obstacle_clearance_m"] >= 0.0
+    assert rep["checks"]["rendezvous_reached"]["pass"]
+    used = [r for r in rep["replans"] if r["vehicles_updated"]]
+    assert used and used[0]["wind_estimate"]["north_mps"] == pytest.approx(5.0, abs=0.6)
+    for r in rep["replans"]:
+        assert {"t_s", "trigger", "wind_estimate", "objective", "solve_time_s", "vehicles_updated"} <= set(r)
+    on_disk = json.loads((tmp_path / "replan" / "report.json").read_text())
+    assert len(on_disk["replans"]) == len(rep["replans"])
+    assert (tmp_path / "replan" / "replans.png").stat().st_size > 0
+    assert (tmp_path / "replan" / "flight.png").stat().st_size > 0
+
+
+@pytest.mark.slow
+def test_a_vehicle_that_refuses_its_new_mission_keeps_the_old_one(v, tmp_path):
+    s, p = v
+    res = fly_replanning(s, tmp_path, ReplanLoopOptions(wind=SOUTHERLY, refuse=(6,), max_replans=1),
+                         plan=p)
+    r = res.replans[0]
+    assert 6 in r["vehicles_refused"] and 6 not in r["vehicles_updated"]
+    assert set(r["vehicles_updated"]) == set(r["vehicles_changed"]) - {6}
+    # the refusing UAV's part of the plan flown is its old trajectory, the others' the new one
+    assert np.allclose(res.final_plan.trajectory(6).states, p.trajectory(6).states)
+    assert not np.allclose(res.final_plan.trajectory(1).states, p.trajectory(1).states)
+    assert res.report["uavs"]["6"]["rendezvous_reached_s"] is not None  # it flew its old mission
+
+
+# ------------------------------------------------------------------------------------------------
+# fast: decisions
+
+
+class _Frame:
+    def to_local(self, lat, lon, alt):
+        return lat, lon, alt
+
+
+def _estimate(n, e, sigma=0.2):
+    return WindEstimate(n, e, sigma, sigma, 7, 100, 10.0)
+
+
+def _tele_at(plan, t, shift=None):
+    tele = _Telemetry(_Frame(), None)
+    tele.states = lambda wind: (t, {tr.id: np.r_[[np.interp(t, tr.t, tr.states[:, c]) for c in range(6)]]
+                                    + (shift.get(tr.id, 0.0) if shift else 0.0)
+                                    for tr in plan.trajectories})
+    return tele
+
+
+def test_decide_waits_for_a_certain_estimate_then_triggers_on_the_wind_change():
+    s = load_scenario(config_path("paper-v-j3cub.toml")).first(3)
+    p = synthetic_plan(s, seed=1)
+    o = ReplanLoopOptions()
+    tele = _tele_at(p, 10.0)
+    assert decide(o, 3.0, -math.inf, _estimate(5.0, 0.0), p, tele) is None  # too early
+    assert decide(o, 10.0, -math.inf, _estimate(5.0, 0.0, sigma=2.0), p, tele) is None  # unsure
+    assert decide(o, 10.0, 5.0, _estimate(5.0, 0.0), p, tele) is None  # replanned just now
+    assert decide(o, 10.0, -math.inf, _estimate(0.3, 0.2), p, tele) is None  # the plan's wind
+    assert "wind" in decide(o, 10.0, -math.inf, _estimate(5.0, 0.0), p, tele)
+
+
+def test_a_uav_off_its_plan_triggers_a_predicted_formation_miss():
+    s = load_scenario(config_path("paper-v-j3cub.toml")).first(3)
+    p = synthetic_plan(s, seed=1)
+    uid = p.trajectories[0].id
+    form, sep = predict_miss(p, 20.0, _tele_at(p, 20.0).states((0.0, 0.0))[1])
+    assert form == pytest.approx(0.0, abs=1e-6)
+    off = _tele_at(p, 20.0, {uid: np.array([40.0, 0.0, 0.0, 0.0, 0.0, 0.0])})
+    form, _ = predict_miss(p, 20.0, off.states((0.0, 0.0))[1])
+    assert form == pytest.approx(40.0 * 2.0 / 3.0, rel=1e-6)  # less the common part
+    assert "formation" in decide(ReplanLoopOptions(), 20.0, -math.inf, _estimate(0.0, 0.0), p, off)
+
+
+def test_mixed_plan_keeps_the_refusing_uav_s_trajectory():
+    s = load_scenario(config_path("paper-v-j3cub.toml")).first(3)
+    old, new = synthetic_plan(s, seed=1), synthetic_plan(s, seed=2)
+    keep = old.trajectories[1].id
+    m = mixed_plan(old, new, [keep])
+    assert m.trajectory(keep) is old.trajectory(keep)
+    assert m.trajectory(new.trajectories[0].id) is new.trajectories[0]
+    assert mixed_plan(old, new, []) is new
