@@ -127,3 +127,17 @@ def test_mixed_plan_keeps_the_refusing_uav_s_trajectory():
     assert m.trajectory(keep) is old.trajectory(keep)
     assert m.trajectory(new.trajectories[0].id) is new.trajectories[0]
     assert mixed_plan(old, new, []) is new
+
+
+def test_fly_replan_on_a_bad_scenario_is_one_line_and_exit_2(run_cli, tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\nrendezvous_time = "soon"\n')
+    code, out, err = run_cli("fly-replan", bad, "--out", tmp_path / "out")
+    assert code == 2
+    assert len(err.strip().splitlines()) == 1 and "rendezvous_time" in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_bench_replan_lists_the_issue_s_cases(run_cli):
+    code, out, _ = run_cli("bench", "replan", "--help")
+    assert code == 0 and "5 from S" in out and "calm->5 S at 30 s" in out
