@@ -5,7 +5,8 @@ flown ones (solid), the desired formation at the rendezvous time placed by the b
 translation (black triangles) and where the UAVs really were then (coloured dots). Right, from
 top to bottom: the closest distance between two UAVs against time (simulation rate) with R and
 the check's limit marked; each UAV's arrival time at its rendezvous point against the planned
-time, with the allowed spread; each UAV's distance from its planned trajectory.
+time, with the allowed spread; each UAV's distance from its planned trajectory. In-flight
+replans (a report's `replans`) show as dashed lines where the new missions took over.
 """
 
 from __future__ import annotations
@@ -118,6 +119,12 @@ def plot_flight_report(plan: Plan, log: FlightLog, report: dict[str, Any], path:
     ax_t.set_ylabel("distance from plan (m)")
     ax_t.set_xlabel("simulated time (s)")
     ax_t.legend(fontsize=6, ncol=4, loc="upper left")
+    for r in report.get("replans", []):  # in-flight replans: when the new missions took over
+        if r.get("vehicles_updated"):
+            for a in (ax_s, ax_t):
+                a.axvline(r.get("switched_at_s", r["t_s"]), color="m", lw=0.8, ls="--")
+            ax_t.annotate("replan", (r.get("switched_at_s", r["t_s"]), 0.95), fontsize=6, color="m",
+                          xycoords=("data", "axes fraction"), ha="left", va="top")
     for a in (ax_s, ax_a, ax_t):
         a.grid(True, lw=0.3)
     fig.savefig(path, dpi=100)
