@@ -18,8 +18,10 @@ hand over the changed missions, report every replan.
    whose trajectory changed gets its new mission there, started at its first item in AUTO. The
    hand-over uses the vehicle's Python API (`on_mission_changed` + `on_mission_start`): our SITL
    vehicle switches to LOITER on a mission received in AUTO, so an upload over MAVLink would
-   need the take-over-in-AUTO behaviour first. A vehicle listed in `refuse` (a test of a vehicle
-   that does not take its new mission) keeps its old mission; that is recorded.
+   need the take-over-in-AUTO behaviour first. A vehicle that does not take its new mission
+   (`refuse` lists such vehicles, for tests) keeps its old one; the others keep their new ones if
+   the mixed plan still holds the separation at its nodes, and otherwise go back to their old
+   missions from the same node (the old plan was separated). Recorded in the replan's entry.
 5. flies to the rendezvous time plus `verify.margin_after`, and writes report.json (the flight
    report of `rendezvous.sim.report` against the plan as last replanned, plus `replans`: time,
    trigger, wind estimate, objective, solve time, vehicles updated), flight.csv, flight.png and
@@ -150,6 +152,14 @@ def _changed(old: Plan, new: Plan, k0: int, tol: float = 1.0) -> list[int]:
     return out
 
 
+def node_separation(plan: Plan, k0: int) -> float:
+    """Smallest distance between two UAVs at the plan's nodes from k0 on (inf for one UAV)."""
+    from rendezvous.sim.report import min_separation
+
+    p = np.moveaxis(np.array([tr.states[k0:, :3] for tr in plan.trajectories]), 0, 1)
+    return min_separation(np.arange(p.shape[0], dtype=float), p)[0]
+
+
 def mixed_plan(old: Plan, new: Plan, keep: list[int]) -> Plan:
     """`new`, except the trajectories of the UAVs in `keep`, which stay `old`'s."""
     if not keep:
@@ -215,6 +225,7 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
     segments: list[tuple[float, Plan]] = [(0.0, first)]
     last_switch: dict[int, float] = {}
     seqs = {u: m.rendezvous_seq for u, m in missions.items()}
+    active = {u: (m, 0.0) for u, m in missions.items()}  # each UAV's mission and its time offset
     estimator = FleetWindEstimator()
     frame = LocalFrame(scenario.origin.lat, scenario.origin.lon, scenario.origin.alt)
     tele = _Telemetry(frame, estimator)
@@ -243,25 +254,47 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
                     tap.poll(tele)
                 if pending is not None and fleet.t >= pending[0].t_start - 1e-9:
                     r, new_missions, changed, record = pending
+
+                    def restore(u: int) -> None:
+                        """UAV u back on its old mission, from the node of this moment."""
+                        m, t_off = active[u]
+                        seq = next(w.seq for w in m.planned
+                                   if w.node is not None and abs(w.t + t_off - fleet.t) < 1e-6)
+                        by_id[u].on_mission_changed(0, m.items, fleet.t)
+                        by_id[u].on_mission_start(seq, seq, fleet.t)
+
                     taken, refused = [], []
                     for u in changed:
+                        v = by_id[u]
                         if u in o.refuse:
                             refused.append(u)
                             continue
-                        v = by_id[u]
                         v.on_mission_changed(0, new_missions[u].items, fleet.t)
                         if v.on_mission_start(0, 0, fleet.t) == 0:
                             taken.append(u)
-                            last_switch[u] = fleet.t
-                            seqs[u] = new_missions[u].rendezvous_seq
                         else:
                             refused.append(u)
-                    record.update(vehicles_updated=taken, vehicles_refused=refused,
-                                  switched_at_s=fleet.t)
-                    # the refusing vehicles fly their old missions: the plan now flown mixes them
-                    current = mixed_plan(current, r.plan, refused)
-                    segments.append((r.t_start, mixed_plan(_shifted(current, r.t_start, r.sub), r.sub,
-                                                           refused)))
+                            restore(u)
+                    mixed = mixed_plan(current, r.plan, refused)
+                    sep = node_separation(mixed, r.k_start)
+                    record.update(vehicles_refused=refused, switched_at_s=fleet.t)
+                    if refused and sep < scenario.separation:
+                        # the others' new plans would come too close to a vehicle still flying
+                        # its old one: they go back to their old missions, from this node
+                        for u in taken:
+                            restore(u)
+                        record.update(vehicles_updated=[], vehicles_reverted=taken,
+                                      mixed_separation_m=sep)
+                    else:
+                        for u in taken:
+                            last_switch[u] = fleet.t
+                            seqs[u] = new_missions[u].rendezvous_seq
+                            active[u] = (new_missions[u], r.t_start)
+                        record.update(vehicles_updated=taken, mixed_separation_m=sep)
+                        # the refusing vehicles fly their old missions: the plan flown mixes them
+                        current = mixed
+                        segments.append((r.t_start, mixed_plan(_shifted(current, r.t_start, r.sub),
+                                                               r.sub, refused)))
                     pending = None
                 if fleet.t < next_check - 1e-9:
                     continue

@@ -66,12 +66,19 @@ def test_a_vehicle_that_refuses_its_new_mission_keeps_the_old_one(v, tmp_path):
     res = fly_replanning(s, tmp_path, ReplanLoopOptions(wind=SOUTHERLY, refuse=(6,), max_replans=1),
                          plan=p)
     r = res.replans[0]
-    assert 6 in r["vehicles_refused"] and 6 not in r["vehicles_updated"]
-    assert set(r["vehicles_updated"]) == set(r["vehicles_changed"]) - {6}
-    # the refusing UAV's part of the plan flown is its old trajectory, the others' the new one
+    assert r["vehicles_refused"] == [6] and 6 not in r["vehicles_updated"]
+    # the refusing UAV's part of the plan flown is its old trajectory
     assert np.allclose(res.final_plan.trajectory(6).states, p.trajectory(6).states)
-    assert not np.allclose(res.final_plan.trajectory(1).states, p.trajectory(1).states)
+    if r.get("vehicles_reverted"):  # the others' new plans came too close to it: all old again
+        assert r["mixed_separation_m"] < s.separation and r["vehicles_updated"] == []
+        assert np.allclose(res.final_plan.trajectory(1).states, p.trajectory(1).states)
+    else:  # the others fly their new plans, still separated from it at the nodes
+        assert r["mixed_separation_m"] >= s.separation
+        assert set(r["vehicles_updated"]) == set(r["vehicles_changed"]) - {6}
+        assert not np.allclose(res.final_plan.trajectory(1).states, p.trajectory(1).states)
     assert res.report["uavs"]["6"]["rendezvous_reached_s"] is not None  # it flew its old mission
+    events = res.log.reached[6]
+    assert events and events[-1][0] > r["switched_at_s"]
 
 
 # ------------------------------------------------------------------------------------------------
