@@ -34,7 +34,7 @@ import numpy as np
 
 @dataclass(frozen=True)
 class WindOptions:
-    window: float = 12.0  # s of samples per vehicle
+    window: float = 6.0  # s of samples per vehicle
     min_samples: int = 4
     decorrelation: float = 1.0  # s between independent samples
     sigma_floor: float = 0.1  # m/s

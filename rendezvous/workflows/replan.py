@@ -56,6 +56,8 @@ class ReplanLoopOptions:
     check_every: float = 1.0  # s between decisions
     wind_change: float = 1.0  # m/s between the estimate and the plan's wind that triggers
     sigma_max: float = 0.5  # m/s: a less certain estimate waits
+    settle: tuple[float, float] = (3.0, 0.4)  # (s, m/s): the estimate must have moved less than
+    # this over that long (a wind that is still changing is replanned for once it has settled)
     predict_formation: float = 15.0  # m: predicted formation error that triggers
     latency: float = 1.0  # s from the measurement to the hand-over (at least)
     max_replans: int = 4
@@ -304,6 +306,8 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
                     estimates.append((fleet.t, est.north, est.east, est.sigma))
                 if not o.enabled or pending is not None or est is None or len(replans) >= o.max_replans:
                     continue
+                if not settled(o, estimates):
+                    continue
                 trigger = decide(o, fleet.t, last_replan, est, current, tele)
                 if trigger is None:
                     continue
@@ -346,6 +350,16 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
         plot_replans(report, out / "replans.png")
     return ReplanFlight(out=out, plan=first, final_plan=current, report=report, log=log,
                         replans=replans)
+
+
+def settled(o: ReplanLoopOptions, estimates: list[tuple[float, float, float, float]]) -> bool:
+    """Whether the wind estimate has moved less than `o.settle[1]` over the last `o.settle[0]` s."""
+    span, tol = o.settle
+    if not estimates or estimates[-1][0] - estimates[0][0] < span - 1e-9:
+        return False
+    t_now, n_now, e_now, _ = estimates[-1]
+    recent = [(n, e) for t, n, e, _ in estimates if t >= t_now - span - 1e-9]
+    return max(math.hypot(n - n_now, e - e_now) for n, e in recent) <= tol
 
 
 def decide(o: ReplanLoopOptions, t: float, last_replan: float, est: Any, plan: Plan,
