@@ -5,7 +5,9 @@ ArduPilot altitudes in centimetres, waypoint radii as whole metres (one byte), a
 overwrites item 0 with its home position; some report the integer frame (GLOBAL_INT) as the
 float one (GLOBAL) or back. `compare_missions` returns the differences that matter, as
 readable lines (empty: equal), under the tolerances of `Tolerance.for_autopilot(name)`.
-The `current` flag is not compared (vehicles move it as they fly).
+The `current` flag is not compared (vehicles move it as they fly). Where an autopilot stores an
+item in a form of its own (ArduPlane: whole-metre radii, frame 0 for DO items ...), the item read
+back is compared with that form too (`rendezvous.mav.gcs.storage`).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from rendezvous.mav.gcs.storage import stored_item
 from rendezvous.mav.missions.items import MissionItem
 from rendezvous.mav.wire import FRAME_EQUIVALENT, GLOBAL_FRAMES, f32
 
@@ -39,9 +42,37 @@ def _close(a: float, b: float, tol: Tolerance) -> bool:
     return abs(a - b) <= tol.param_abs + tol.param_rel * max(1.0, abs(a), abs(b))
 
 
+def _item_diffs(a: MissionItem, b: MissionItem, tol: Tolerance, where: str) -> list[str]:
+    out: list[str] = []
+    if a.command != b.command:
+        return [f"{where}: command {b.command}, uploaded {a.command}"]
+    if FRAME_EQUIVALENT.get(a.frame, a.frame) != FRAME_EQUIVALENT.get(b.frame, b.frame):
+        out.append(f"{where}: frame {b.frame}, uploaded {a.frame}")
+    if a.autocontinue != b.autocontinue:
+        out.append(f"{where}: autocontinue {b.autocontinue}, uploaded {a.autocontinue}")
+    if a.mission_type != b.mission_type:
+        out.append(f"{where}: mission_type {b.mission_type}, uploaded {a.mission_type}")
+    for k in range(1, 5):
+        pa, pb = getattr(a, f"param{k}"), getattr(b, f"param{k}")
+        if not _close(pa, pb, tol):
+            out.append(f"{where}: param{k} {pb!r}, uploaded {pa!r}")
+    if a.frame in GLOBAL_FRAMES:
+        if abs(a.x - b.x) > tol.xy_units or abs(a.y - b.y) > tol.xy_units:
+            out.append(f"{where}: position ({b.x}, {b.y}) deg*1e7, uploaded ({a.x}, {a.y})")
+    elif a.x != b.x or a.y != b.y:
+        out.append(f"{where}: x/y ({b.x}, {b.y}), uploaded ({a.x}, {a.y})")
+    za, zb = f32(a.z), f32(b.z)
+    if not (math.isnan(za) and math.isnan(zb)) and not abs(za - zb) <= tol.z_abs + 1e-6 * abs(za):
+        out.append(f"{where}: z {zb!r}, uploaded {za!r}")
+    return out
+
+
 def compare_missions(sent: list[MissionItem], got: list[MissionItem], autopilot: str = "generic",
                      tolerance: Tolerance | None = None, limit: int = 10) -> list[str]:
-    """Differences between the uploaded and the downloaded items (at most `limit` lines)."""
+    """Differences between the uploaded and the downloaded items (at most `limit` lines).
+
+    An item read back equal to the one uploaded, or to the form the autopilot stores it in
+    (`rendezvous.mav.gcs.storage.stored_item`), is equal."""
     tol = tolerance or Tolerance.for_autopilot(autopilot)
     out: list[str] = []
     if len(sent) != len(got):
@@ -53,27 +84,12 @@ def compare_missions(sent: list[MissionItem], got: list[MissionItem], autopilot:
         where = f"item {i}"
         if b.seq != i:
             out.append(f"{where}: seq {b.seq}")
-        if a.command != b.command:
-            out.append(f"{where}: command {b.command}, uploaded {a.command}")
-            continue
-        if FRAME_EQUIVALENT.get(a.frame, a.frame) != FRAME_EQUIVALENT.get(b.frame, b.frame):
-            out.append(f"{where}: frame {b.frame}, uploaded {a.frame}")
-        if a.autocontinue != b.autocontinue:
-            out.append(f"{where}: autocontinue {b.autocontinue}, uploaded {a.autocontinue}")
-        if a.mission_type != b.mission_type:
-            out.append(f"{where}: mission_type {b.mission_type}, uploaded {a.mission_type}")
-        for k in range(1, 5):
-            pa, pb = getattr(a, f"param{k}"), getattr(b, f"param{k}")
-            if not _close(pa, pb, tol):
-                out.append(f"{where}: param{k} {pb!r}, uploaded {pa!r}")
-        if a.frame in GLOBAL_FRAMES:
-            if abs(a.x - b.x) > tol.xy_units or abs(a.y - b.y) > tol.xy_units:
-                out.append(f"{where}: position ({b.x}, {b.y}) deg*1e7, uploaded ({a.x}, {a.y})")
-        elif a.x != b.x or a.y != b.y:
-            out.append(f"{where}: x/y ({b.x}, {b.y}), uploaded ({a.x}, {a.y})")
-        za, zb = f32(a.z), f32(b.z)
-        if not (math.isnan(za) and math.isnan(zb)) and not abs(za - zb) <= tol.z_abs + 1e-6 * abs(za):
-            out.append(f"{where}: z {zb!r}, uploaded {za!r}")
+        diffs = _item_diffs(a, b, tol, where)
+        stored = stored_item(a, autopilot) if diffs else None
+        if stored is not None and stored != a:
+            as_stored = _item_diffs(stored, b, tol, where)
+            diffs = [d.replace(", uploaded ", f", expected as {autopilot} stores it ") for d in as_stored]
+        out.extend(diffs)
         if len(out) >= limit:
             out.append("...")
             break

@@ -5,7 +5,9 @@
 MAVSDK (`rendezvous.mav.gcs.mavsdk_backend`); vehicles that share a connection share one link. For each
 vehicle: discovery by HEARTBEAT (`discovery_timeout`), the autopilot decided (vehicles file, else
 the caller's choice, else the HEARTBEAT's autopilot field), the mission built for it by the job's
-`build(autopilot)`, then for the fence (when asked) and the mission: upload, download, compare
+`build(autopilot)` (with `facts`: `build(VehicleFacts)`, which carries an ArduPilot vehicle's
+AIRSPEED_MIN..MAX read from its parameters, `rendezvous.mav.gcs.params`), then for the fence (when
+asked) and the mission: upload, download, compare
 with the autopilot's rounding (`rendezvous.mav.gcs.compare`). A transfer that times out is tried again (up to
 `attempts` times: the vehicle keeps its previous list meanwhile) while the vehicle's HEARTBEAT is
 still heard; a refusal, or a vehicle gone silent, ends it at once.
@@ -30,8 +32,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from rendezvous.mav.gcs.compare import compare_missions
+from rendezvous.mav.gcs.params import read_airspeed_band
 from rendezvous.mav.gcs.transfer import CommandError, MissionTimeout, TransferTiming, VerifyError
 from rendezvous.mav.gcs.vehicles import Vehicle
+from rendezvous.mav.missions.airspeed import AirspeedBand
 from rendezvous.mav.missions.items import MISSION_TYPE_FENCE, MISSION_TYPE_MISSION, MissionItem
 from rendezvous.mav.wire import command_result_name, mission_type_name
 
@@ -47,10 +51,19 @@ class Missions:
     fence: list[MissionItem] | None = None
 
 
+@dataclass(frozen=True)
+class VehicleFacts:
+    """What the uploader learnt about a vehicle before building its mission."""
+
+    autopilot: str
+    airspeed_band: AirspeedBand | None = None  # ArduPlane's AIRSPEED_MIN..MAX, read from its parameters
+
+
 @dataclass
 class UploadJob:
     vehicle: Vehicle
-    build: Callable[[str], Missions]  # autopilot name -> the items for it
+    build: Callable[[Any], Missions]  # autopilot name (or VehicleFacts with facts=True) -> the items
+    facts: bool = False  # read the vehicle's airspeed band (ArduPilot, pymavlink) and pass VehicleFacts
 
 
 @dataclass
@@ -192,7 +205,14 @@ def _run_vehicle(job: UploadJob, session: Any, report: VehicleReport, *, autopil
         ap = job.vehicle.autopilot or autopilot or info.autopilot_name
         report.autopilot = ap
         report.stage = "build"
-        missions = job.build(ap)
+        if job.facts:
+            band = None
+            if ap == "ardupilot" and hasattr(session, "channel"):
+                band = read_airspeed_band(session.channel)
+                report.extra["airspeed_band"] = None if band is None else [band.minimum, band.maximum]
+            missions = job.build(VehicleFacts(ap, band))
+        else:
+            missions = job.build(ap)
         report.items = len(missions.mission)
         if fence and missions.fence:
             report.fence_items = len(missions.fence)

@@ -33,6 +33,10 @@ What each autopilot gets:
   overwrites it with its own home), and per leg the ground-speed item followed by an airspeed item
   (param1 = 0, param2 = the plan's mean airspeed V on the leg). ArduPlane flies the airspeed; it
   takes a ground speed as its minimum ground speed, which helps in a headwind.
+  With `MissionOptions.airspeed_band` (a real ArduPlane's AIRSPEED_MIN..MAX, read from its
+  parameters by the uploader): per leg only the airspeed item, as equivalent airspeed at the leg's
+  mean altitude (what ArduPlane flies), a leg outside the band refused with ValueError; no
+  ground-speed item, because ArduPlane keeps it as its MIN_GROUNDSPEED parameter after the mission.
 - "px4": no home item (seq 0 is node 0); per leg the same two items. PX4 uses param2 of every
   DO_CHANGE_SPEED as its cruise speed whatever the speed type, so the airspeed item, coming last,
   is what it flies; the ground-speed item still carries the timing.
@@ -49,6 +53,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
+from rendezvous.mav.missions.airspeed import AirspeedBand, eas_from_tas
 from rendezvous.mav.missions.fit import hermite, node_velocities, polyline_errors, select_nodes
 from rendezvous.mav.missions.geodesy import (
     Home,
@@ -94,6 +99,10 @@ class MissionOptions:
     min_acceptance: float = 2.0  # m
     loiter_radius: float | None = None  # m; None: 1.25 * V_final^2 / lateral acceleration limit
     loiter_clockwise: bool | None = None  # None: the side whose circles clear the obstacles more
+    # ArduPlane's airspeed rules (rendezvous.mav.missions.airspeed): with a band (its AIRSPEED_MIN..MAX,
+    # EAS), "ardupilot" missions carry one airspeed item per leg, converted to EAS at the leg's
+    # altitude and refused outside the band, and no ground-speed items
+    airspeed_band: AirspeedBand | None = None
 
     def check(self) -> None:
         if self.autopilot not in AUTOPILOTS:
@@ -160,6 +169,21 @@ def _acceptance(o: MissionOptions, speed: float, spacing: float) -> float:
     return f32(max(o.min_acceptance, min(speed * o.acceptance_time, o.acceptance_fraction * spacing)))
 
 
+def _eas_airspeeds(uav_id: int, tas: list[float], alt_amsl: np.ndarray, band: AirspeedBand) -> list[float]:
+    """Each leg's airspeed as EAS at the leg's mean altitude; ValueError naming the first leg outside
+    the band."""
+    out = []
+    for m, v in enumerate(tas):
+        alt = 0.5 * (float(alt_amsl[m]) + float(alt_amsl[m + 1]))
+        eas = float(eas_from_tas(v, alt))
+        if not band.contains(eas):
+            raise ValueError(f"UAV {uav_id}: leg {m + 1} needs an airspeed of {eas:.1f} m/s EAS ({v:.1f} m/s "
+                             f"true at {alt:.0f} m AMSL), outside the vehicle's AIRSPEED_MIN..AIRSPEED_MAX "
+                             f"{band}: widen the band or plan with narrower speed limits")
+        out.append(eas)
+    return out
+
+
 def timed_mission(plan: Plan, uav_id: int, options: MissionOptions | None = None) -> TimedMission:
     """The timed mission of one UAV, with its planned waypoint times and achieved errors."""
     o = resolve_formation_leg(plan, options or MissionOptions())
@@ -200,6 +224,9 @@ def timed_mission(plan: Plan, uav_id: int, options: MissionOptions | None = None
     for a, b in zip(nodes[:-1], nodes[1:], strict=True):
         airspeed.append(float(np.trapezoid(st[a:b + 1, 3], t[a:b + 1]) / (t[b] - t[a])))
     airspeed.append(fin.speed)
+    eas_rules = o.airspeed_band is not None and o.autopilot == "ardupilot"
+    if eas_rules:
+        airspeed = _eas_airspeeds(uav_id, airspeed, alt_s[path], o.airspeed_band)
 
     items: list[MissionItem] = []
     if o.autopilot == "ardupilot":
@@ -212,7 +239,8 @@ def timed_mission(plan: Plan, uav_id: int, options: MissionOptions | None = None
             duration = times[m] - times[m - 1]
             if legs[m - 1] <= 1e-3:
                 raise ValueError(f"UAV {uav_id}: zero-length leg before node {idx}")
-            items.append(_speed_item(len(items), SPEED_GROUNDSPEED, legs[m - 1] / duration))
+            if not eas_rules:
+                items.append(_speed_item(len(items), SPEED_GROUNDSPEED, legs[m - 1] / duration))
             if o.autopilot in ("ardupilot", "px4"):
                 items.append(_speed_item(len(items), SPEED_AIRSPEED, airspeed[m - 1]))
         spacing = min(legs[max(m - 1, 0)], legs[min(m, len(legs) - 1)])

@@ -1,7 +1,7 @@
 """The `rendezvous upload` and `rendezvous download` verbs, and `rendezvous bench upload`.
 
     rendezvous upload DIR/plan.json --vehicles vehicles.toml [--backend pymavlink|mavsdk]
-                      [--autopilot ardupilot|px4|generic] [--fence] [--fence-zone] [--start]
+                      [--autopilot ardupilot|px4|generic] [--fence] [--fence-zone] [--start] [--uav ID ...]
                       [--timeout S] [--signing-key-file F | --signing-key-env VAR]
                       [--altitude relative|amsl] [--max-error M] [--force]
     rendezvous download (--vehicles vehicles.toml --uav ID | --connection STR --system-id N)
@@ -12,7 +12,11 @@
 from the
 vehicles file, else --autopilot, else the vehicle's HEARTBEAT), uploads them all in parallel,
 verifies each by download, optionally starts them together (`rendezvous.mav.gcs.upload`), prints one line per
-vehicle and exits 1 naming each vehicle that failed and why (0 when all succeeded). `download`
+vehicle and exits 1 naming each vehicle that failed and why (0 when all succeeded). The vehicles
+file may name a subset of the plan's UAVs (those missing are named and skipped; `--start` refuses
+then, unless `--uav` chose the UAVs). An ArduPilot vehicle that reports AIRSPEED_MIN/MAX gets
+ArduPlane's airspeed rules (EAS airspeeds inside its band, no ground-speed items; a plan outside
+the band fails that vehicle at the build stage). `download`
 writes what one vehicle holds (mission, and fence with --fence) with the export writers
 (`rendezvous.mav.missions.formats`). Bad input (plan, vehicles file, key) is one line and exit status 2;
 the signing
@@ -49,6 +53,8 @@ def register(sub: Any, bench: Any) -> None:
     p.add_argument("--fence", action="store_true", help="also upload the obstacles as a geofence")
     p.add_argument("--fence-zone", action="store_true", help="with --fence: the zone as an inclusion circle")
     p.add_argument("--start", action="store_true", help="arm where needed and start all missions together")
+    p.add_argument("--uav", type=int, nargs="+", default=None, metavar="ID",
+                   help="only these UAVs of the plan (default: every UAV the vehicles file names)")
     p.add_argument("--timeout", type=positive, default=10.0, metavar="S",
                    help="discovery timeout per vehicle (default 10 s); transfers use the protocol's")
     p.add_argument("--arm-timeout", type=positive, default=30.0, metavar="S")
@@ -111,11 +117,47 @@ def report_table(reports: list[Any]) -> str:
     return "\n".join(lines)
 
 
+def select_vehicles(plan: Any, vehicles: list[Any], source: Path, uavs: list[int] | None,
+                    start: bool) -> list[tuple[int, Any]]:
+    """(UAV id, vehicle) for every plan UAV to upload to: those of `uavs` (each must be in the plan
+    and the vehicles file), else every plan UAV the file names. UAVs of the plan without a vehicle
+    are named on stderr, and refused with `start` (a rendezvous needs every UAV) unless `uavs` chose."""
+    from rendezvous.mav.gcs.vehicles import VehiclesError, find_vehicle
+
+    ids = [t.id for t in plan.trajectories]
+    if uavs is not None:
+        out = []
+        for uav in dict.fromkeys(uavs):
+            if uav not in ids:
+                raise VehiclesError(None, "--uav", f"UAV {uav} is not in the plan (UAVs in the plan: {ids})")
+            v = find_vehicle(vehicles, uav)
+            if v is None:
+                raise VehiclesError(source, "vehicles", f"no vehicle for UAV {uav} given with --uav "
+                                                        f"(UAVs in the file: {[x.uav for x in vehicles]})")
+            out.append((uav, v))
+        return out
+    out = [(uav, v) for uav in ids if (v := find_vehicle(vehicles, uav)) is not None]
+    missing = [uav for uav in ids if find_vehicle(vehicles, uav) is None]
+    if missing and (start or not out):
+        why = "--start needs a vehicle for every UAV of the plan (or choose some with --uav)" if start else \
+            "none of the plan's UAVs has a vehicle"
+        names = ", ".join(map(str, missing))
+        raise VehiclesError(source, "vehicles", f"no vehicle for UAV {names} of the plan "
+                                                f"(UAVs in the plan: {ids}): {why}")
+    if missing:
+        print(f"note: no vehicle for UAV {', '.join(map(str, missing))} of the plan: not uploaded",
+              file=sys.stderr)
+    extra = sorted(v.uav for v in vehicles if v.uav not in ids)
+    if extra:
+        print(f"note: vehicles for UAVs {extra} are not in the plan and get nothing", file=sys.stderr)
+    return out
+
+
 def cmd_upload(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from rendezvous.mav.gcs.upload import Missions, UploadJob, upload_all
-    from rendezvous.mav.gcs.vehicles import VehiclesError, find_vehicle, load_vehicles
+    from rendezvous.mav.gcs.vehicles import VehiclesError, load_vehicles
     from rendezvous.mav.missions.build import MissionOptions, timed_mission
     from rendezvous.mav.missions.fence import fence_items
 
@@ -137,29 +179,21 @@ def cmd_upload(args: argparse.Namespace) -> int:
         timed_mission(plan, plan.trajectories[0].id, replace(base, autopilot=args.autopilot or "generic"))
     except ValueError as exc:
         raise PlanError(path, "uavs", str(exc)) from None
-    cache: dict[tuple[int, str], Any] = {}
+    cache: dict[tuple[int, str, Any], Any] = {}
     lock = threading.Lock()
 
     def builder(uav: int) -> Any:
-        def build(autopilot: str) -> Missions:
+        def build(facts: Any) -> Missions:
+            key = (uav, facts.autopilot, facts.airspeed_band)
             with lock:
-                if (uav, autopilot) not in cache:
-                    options = replace(base, autopilot=autopilot)
-                    cache[(uav, autopilot)] = timed_mission(plan, uav, options).items
-                return Missions(mission=cache[(uav, autopilot)], fence=fence)
+                if key not in cache:
+                    options = replace(base, autopilot=facts.autopilot, airspeed_band=facts.airspeed_band)
+                    cache[key] = timed_mission(plan, uav, options).items
+                return Missions(mission=cache[key], fence=fence)
         return build
 
-    jobs = []
-    for tr in plan.trajectories:
-        v = find_vehicle(vehicles, tr.id)
-        if v is None:
-            ids = [t.id for t in plan.trajectories]
-            raise VehiclesError(args.vehicles, "vehicles", f"no vehicle for UAV {tr.id} of the plan "
-                                                           f"(UAVs in the plan: {ids})")
-        jobs.append(UploadJob(vehicle=v, build=builder(tr.id)))
-    extra = sorted(v.uav for v in vehicles if v.uav not in {t.id for t in plan.trajectories})
-    if extra:
-        print(f"note: vehicles for UAVs {extra} are not in the plan and get nothing", file=sys.stderr)
+    jobs = [UploadJob(vehicle=v, build=builder(uav), facts=True)
+            for uav, v in select_vehicles(plan, vehicles, args.vehicles, args.uav, args.start)]
     progress = Progress("upload", quiet=args.quiet)
     reports = upload_all(jobs, backend=args.backend, autopilot=args.autopilot, fence=args.fence,
                          start=args.start, discovery_timeout=args.timeout, arm_timeout=args.arm_timeout,

@@ -135,8 +135,13 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, plan_and_path, run_cli):
     assert code == 2 and "not converged" in err and "--force" in err
     few = tmp_path / "few.toml"
     few.write_text(vehicles_toml([(1, "udpout:127.0.0.1:14560", 1)]))
-    code, _, err = run_cli("upload", path, "--vehicles", few, "--force")
-    assert code == 2 and f"{few}: vehicles: no vehicle for UAV 2 of the plan" in err
+    code, _, err = run_cli("upload", path, "--vehicles", few, "--force", "--start")
+    assert code == 2 and f"{few}: vehicles: no vehicle for UAV 2, 3, 4, 5, 6, 7 of the plan" in err
+    assert "--start needs a vehicle for every UAV" in err and err.count("\n") == 1
+    code, _, err = run_cli("upload", path, "--vehicles", few, "--force", "--uav", 1, 9)
+    assert code == 2 and "--uav: UAV 9 is not in the plan" in err
+    code, _, err = run_cli("upload", path, "--vehicles", few, "--force", "--uav", 2)
+    assert code == 2 and f"{few}: vehicles: no vehicle for UAV 2 given with --uav" in err
     code, _, err = run_cli("upload", path, "--vehicles", few, "--force", "--signing-key-env", "RV_UNSET_VAR")
     assert code == 2 and "RV_UNSET_VAR: not set" in err
     code, _, err = run_cli("download", "--uav", 1, "--format", "qgc", "--out", tmp_path / "x.plan")
@@ -172,3 +177,23 @@ def test_mavsdk_backend_from_the_cli(tmp_path, plan_and_path, run_cli):
         assert code == 0, err
         for uav, ep in zip(fleet.uav_ids, fleet.endpoints, strict=True):
             assert compare_missions(build_mission(plan, uav, autopilot="generic"), ep.missions.items()) == []
+
+
+def test_a_vehicles_file_for_some_uavs_and_the_uav_option(tmp_path, plan_and_path, run_cli):
+    plan, path = plan_and_path
+    with StandaloneFleet.create(7, moving=False, max_seconds=90) as fleet:
+        entries = [(uav, ep.connection, ep.system_id) for uav, ep in zip(fleet.uav_ids, fleet.endpoints,
+                                                                         strict=True) if uav in (2, 5)]
+        some = tmp_path / "some.toml"
+        some.write_text(vehicles_toml(entries))
+        code, out, err = run_cli("upload", path, "--vehicles", some, "--force", "--autopilot", "generic",
+                                 "--quiet")
+        assert code == 0, err
+        assert "note: no vehicle for UAV 1, 3, 4, 6, 7 of the plan: not uploaded" in err
+        assert "2 missions uploaded and verified" in out
+        assert fleet.endpoint(2).missions.items() and not fleet.endpoint(3).missions.items()
+        code, out, err = run_cli("upload", path, "--vehicles", some, "--force", "--autopilot", "generic",
+                                 "--uav", 5, "--start", "--quiet")
+        assert code == 0, err
+        assert "1 missions uploaded, verified and started" in out
+        assert fleet.endpoint(5).vehicle.mode == "AUTO" and fleet.endpoint(2).vehicle.mode != "AUTO"
