@@ -10,7 +10,8 @@ then `rendezvous.parm` and `arspd-eas-fix.parm` when present), plus any extra fi
 eeprom, logs and terrain there) with the instance number N chosen so that its ports (TCP 5760 +
 10 N .. 5763 + 10 N, UDP 5501 + 10 N) are free on 127.0.0.1 (several users of one machine), waits
 until SERIAL0 accepts a TCP connection, and `stop()` ends exactly that process (terminate, then
-kill) and removes the directory. Connection string of an instance: `tcp:127.0.0.1:5760+10N`.
+kill) and removes the directory; an instance also ends when the process that started it dies
+(PR_SET_PDEATHSIG on Linux). Connection string of an instance: `tcp:127.0.0.1:5760+10N`.
 """
 
 from __future__ import annotations
@@ -59,6 +60,17 @@ def why_no_arduplane() -> str:
 def default_parm_files(binary: Path) -> list[Path]:
     """The parameter files beside the binary, in load order (later ones override)."""
     return [binary.parent / n for n in PARM_FILES if (binary.parent / n).is_file()]
+
+
+def _die_with_parent() -> None:
+    """In the child before exec: SIGTERM when the process that started it dies (Linux)."""
+    try:
+        import ctypes
+        import signal
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
 
 
 def _free(instance: int) -> bool:
@@ -123,7 +135,8 @@ class ArduPlaneInstance:
         log = open(workdir / "arduplane.out", "wb")
         try:
             proc = subprocess.Popen(cmd, cwd=workdir, stdout=log, stderr=subprocess.STDOUT,
-                                    stdin=subprocess.DEVNULL, start_new_session=True)
+                                    stdin=subprocess.DEVNULL, start_new_session=True,
+                                    preexec_fn=_die_with_parent)
         finally:
             log.close()
         inst = cls(binary=binary, instance=n, system_id=system_id, workdir=workdir, process=proc)

@@ -3,6 +3,8 @@
     rendezvous sitl SCENARIO.toml [--base-port 14560] [--speed 1] [--vehicles FILE]
                     [--hold] [--duration S] [--wind N E] [--turbulence S]
                     [--autopilot ardupilot|px4|generic] [--log FILE.csv]
+    rendezvous sitl SCENARIO.toml --backend arduplane [--arduplane PATH] [--speed X] [--vehicles FILE]
+                    (real ArduPlane SITL aircraft: `rendezvous.cli.sitl_arduplane`)
 
 Starts the fleet (one JSBSim aircraft per UAV, trimmed at its initial state, each behind its own
 MAVLink endpoint: vehicle k on UDP 127.0.0.1:(base port + k - 1), system id = UAV id), prints
@@ -47,6 +49,11 @@ def register(sub: Any, bench: Any) -> None:
                    help="what the vehicles announce (default ardupilot: ArduPlane modes)")
     p.add_argument("--log", type=Path, default=None, metavar="FILE.csv",
                    help="write the flight log (flight.csv columns) and a picture (FILE.png) when it stops")
+    p.add_argument("--backend", choices=("jsbsim", "arduplane"), default="jsbsim",
+                   help="jsbsim: our JSBSim aircraft (default); arduplane: real ArduPlane SITL aircraft, "
+                        "each holding in a loiter at its start (--speed is their speed-up)")
+    p.add_argument("--arduplane", type=Path, default=None, metavar="PATH",
+                   help="the ArduPlane SITL binary (default: $RENDEZVOUS_ARDUPLANE)")
     p.set_defaults(func=cmd_sitl)
 
     b = bench.add_parser("sitl", help="real-time factor of 7 aircraft flying 80 s with MAVLink serviced")
@@ -59,6 +66,11 @@ def register(sub: Any, bench: Any) -> None:
 
 def cmd_sitl(args: argparse.Namespace) -> int:
     import time
+
+    if args.backend == "arduplane":
+        from rendezvous.cli.sitl_arduplane import cmd_sitl_arduplane
+
+        return cmd_sitl_arduplane(args)
 
     from rendezvous.planner.scenario import load_scenario
     from rendezvous.sim.fleet import Fleet, FleetOptions
