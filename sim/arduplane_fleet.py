@@ -10,8 +10,9 @@ telemetry rates for a ground station on SERIAL0 (GLOBAL_POSITION_INT 10 Hz, VFR_
 the wind comes from) and the take-off altitude.
 
 Then, over SERIAL1 (TCP 5762 + 10 N, so that SERIAL0 stays free for the user's ground station),
-each aircraft is set up in its own thread: wait for the mission store, TAKEOFF mode, arm (retried
-until the GPS fix is in), climb to the take-off altitude, then MAV_CMD_DO_REPOSITION (GUIDED) to
+each aircraft is set up in its own thread: wait for the mission store, arm (retried until the GPS
+fix is in), TAKEOFF mode (insisted on until it climbs: ArduPlane may drop back to MANUAL when it
+is entered early), climb to the take-off altitude, then MAV_CMD_DO_REPOSITION (GUIDED) to
 its scenario start position and altitude with a loiter radius of 1.25 V^2 / lateral acceleration
 limit, and wait until it circles there (`holding`: within 60 m of the circle and 15 m of the
 altitude for 20 s). GUIDED, not an AUTO loiter: a new mission can
@@ -236,12 +237,12 @@ class ArduPlaneFleet:
             s.connect(30.0)
             a.stage = "boot"
             wait_mission_storage(s)
-            a.stage = "takeoff mode"
-            self._mode(s, MODE_TAKEOFF)
             a.stage = "arm (waiting for GPS)"
             s.arm(timeout=300.0 / max(self.options.speedup, 1.0) + 60.0)
             a.stage = "climb"
-            self._wait(a, s, lambda: self._rel_alt(s) > 0.8 * self.options.takeoff_altitude)
+            self._mode(s, MODE_TAKEOFF)
+            self._wait(a, s, lambda: self._rel_alt(s) > 0.8 * self.options.takeoff_altitude,
+                       lambda: self._mode(s, MODE_TAKEOFF) if a.mode not in ("TAKEOFF", "?") else None)
             a.stage = "to start"
             lat, lon, alt = local_to_geodetic(*[float(v) for v in a.start], self.home)
             result = command_int(s, mavlink.MAV_CMD_DO_REPOSITION, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
@@ -279,13 +280,19 @@ class ArduPlaneFleet:
         m = s.channel.latest.get("GLOBAL_POSITION_INT")
         return -math.inf if m is None else m.relative_alt * 1e-3
 
-    def _wait(self, a: Aircraft, s: PymavlinkSession, predicate: Callable[[], bool]) -> None:
+    def _wait(self, a: Aircraft, s: PymavlinkSession, predicate: Callable[[], bool],
+              fix: Callable[[], object] | None = None) -> None:
+        """Until `predicate`; `fix` is called every 2 s meanwhile (e.g. to insist on a mode)."""
+        last_fix = time.monotonic()
         while not predicate():
             if self._stop.is_set():
                 raise ArduPlaneError("stopped")
             hb = s.channel.latest.get("HEARTBEAT")
             if hb is not None:
                 a.mode = MODE_NAMES.get(int(hb.custom_mode), str(hb.custom_mode))
+            if fix is not None and time.monotonic() - last_fix > 2.0:
+                last_fix = time.monotonic()
+                fix()
             time.sleep(0.2)
 
     def _off_circle(self, a: Aircraft, s: PymavlinkSession) -> tuple[float, float]:

@@ -91,6 +91,7 @@ class Channel:
         self.latest: dict[str, Any] = {}
         self.statustexts: deque[str] = deque(maxlen=20)
         self.heartbeat_at: float | None = None
+        self.taps: list[Callable[[Any], None]] = []  # called with every message, in the reader thread
 
     def put(self, msg: Any) -> None:
         kind = msg.get_type()
@@ -103,6 +104,8 @@ class Channel:
             if kind in PROTOCOL_TYPES:
                 self._inbox.append(msg)
             self._cond.notify_all()
+        for tap in self.taps:
+            tap(msg)
 
     def recv(self, types: frozenset[str] | set[str], timeout: float,
              match: Callable[[Any], bool] | None = None) -> Any:

@@ -98,8 +98,9 @@ class VehicleReport:
 class StartGate:
     """Releases every vehicle that arrived ready at one moment, once all vehicles have arrived."""
 
-    def __init__(self, parties: int) -> None:
+    def __init__(self, parties: int, release_at: float | None = None) -> None:
         self.parties = parties
+        self.release_at = release_at  # time.monotonic() not to release before
         self._cond = threading.Condition()
         self._arrived = 0
         self._failed: list[str] = []
@@ -112,6 +113,8 @@ class StartGate:
             if not ready:
                 self._failed.append(label)
             if self._arrived >= self.parties:
+                if self.release_at is not None and not self._failed:
+                    time.sleep(max(0.0, self.release_at - time.monotonic()))
                 self.released_at = time.monotonic()
                 self._cond.notify_all()
             else:
@@ -240,6 +243,7 @@ def _run_vehicle(job: UploadJob, session: Any, report: VehicleReport, *, autopil
                 "not started: the start gate timed out"
             report.progress = "not started"
             return
+        report.extra["released_at"] = released
         report.start_sent_s = time.monotonic() - released
         result = session.start(ap)
         report.start_ack_s = time.monotonic() - released
@@ -263,15 +267,20 @@ def _run_vehicle(job: UploadJob, session: Any, report: VehicleReport, *, autopil
 def upload_all(jobs: list[UploadJob], *, backend: str = "pymavlink", autopilot: str | None = None,
                fence: bool = False, start: bool = False, discovery_timeout: float = 10.0,
                arm_timeout: float = 30.0, signing: Any = None, timing: TransferTiming | None = None,
-               attempts: int = 3, progress: Any = None) -> list[VehicleReport]:
-    """Upload (and verify, and optionally start) every job in parallel; one report per job."""
+               attempts: int = 3, progress: Any = None, start_at: float | None = None,
+               links: dict[str, Any] | None = None) -> list[VehicleReport]:
+    """Upload (and verify, and optionally start) every job in parallel; one report per job.
+
+    start_at: with `start`, the gate is not released before this `time.monotonic()` (a start
+    planned for a given instant); links: open links (by `Link.key`) to use, left open."""
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}")
     if backend == "mavsdk" and signing is not None:
         raise ValueError("MAVSDK has no MAVLink2 signing: use the pymavlink backend with a signing key")
     reports = [VehicleReport(uav=j.vehicle.uav, label=j.vehicle.label) for j in jobs]
-    links = _open_links(jobs, backend, signing)
-    gate = StartGate(len(jobs)) if start else None
+    own = links is None
+    links = _open_links(jobs, backend, signing) if links is None else links
+    gate = StartGate(len(jobs), start_at) if start else None
     sessions: list[Any] = []
     threads = []
     try:
@@ -299,8 +308,9 @@ def upload_all(jobs: list[UploadJob], *, backend: str = "pymavlink", autopilot: 
                 s.close()
             except Exception:
                 pass
-        for link in links.values():
-            link.close()
+        if own:
+            for link in links.values():
+                link.close()
     if progress is not None:
         ok = sum(r.ok for r in reports)
         progress.done(f"{ok} of {len(reports)} vehicles " + ("started" if start else "verified"))

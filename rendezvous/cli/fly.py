@@ -1,5 +1,7 @@
 """The `rendezvous fly` and `rendezvous demo` verbs, and `rendezvous bench fly`.
 
+    rendezvous fly SCENARIO.toml --out DIR --live --vehicles vehicles.toml [--lead S]
+                   [--supervisor on|off] [--backend ...] [--force] [--quiet] [planner options]
     rendezvous fly SCENARIO.toml --out DIR [--plan plan.json] [--wind N E] [--turbulence S]
                    [--autopilot ardupilot|px4|generic] [--backend pymavlink|mavsdk] [--force]
                    [--quiet] [the planner's options: --objective, --solver, ...]
@@ -53,6 +55,15 @@ def register(sub: Any, bench: Any) -> None:
     p.add_argument("--plan", type=Path, default=None, metavar="plan.json",
                    help="fly this plan (made for SCENARIO) instead of planning")
     _flight_args(p)
+    p.add_argument("--live", action="store_true",
+                   help="fly the fleet of --vehicles as it is flying: plan from its live states, upload, "
+                        "start together, record from telemetry (rendezvous.workflows.live)")
+    p.add_argument("--vehicles", type=Path, default=None, metavar="vehicles.toml",
+                   help="with --live: the vehicles (e.g. written by rendezvous sitl --backend arduplane)")
+    p.add_argument("--lead", type=number(5.0, 600.0, what="seconds in 5..600"), default=30.0, metavar="S",
+                   help="with --live: seconds (vehicle clock) from reading the states to the common start")
+    p.add_argument("--supervisor", choices=("on", "off"), default="off",
+                   help="with --live: the ground station's time-on-target airspeed commands (default off)")
     add_plan_options(p)
     p.set_defaults(func=cmd_fly)
 
@@ -127,7 +138,43 @@ def _run(scenario_path: Path, out: Path, plan_path: Path | None, plan_options: A
 def cmd_fly(args: argparse.Namespace) -> int:
     from rendezvous.cli.plan import plan_options_from_args
 
+    if args.live or args.vehicles is not None:
+        return _run_live(args, plan_options_from_args(args))
     return _run(args.scenario, args.out, args.plan, plan_options_from_args(args), args)[0]
+
+
+def _run_live(args: argparse.Namespace, plan_options: Any) -> int:
+    import sys
+
+    from rendezvous.infra.errors import InputError
+    from rendezvous.mav.gcs.vehicles import load_vehicles
+    from rendezvous.planner.scenario import load_scenario
+    from rendezvous.workflows.fly import FlyError
+    from rendezvous.workflows.live import LiveOptions, fly_live
+
+    if not args.live:
+        raise InputError(None, "--vehicles", "a vehicles file is for --live (a flying fleet); without "
+                                             "--live `fly` starts its own SITL fleet")
+    if args.vehicles is None:
+        raise InputError(None, "--live", "needs --vehicles FILE (the flying fleet)")
+    for flag, given in (("--plan", args.plan is not None), ("--wind", args.wind is not None),
+                        ("--turbulence", args.turbulence is not None)):
+        if given:
+            raise InputError(None, flag, "not with --live (it plans from the live states; the air is "
+                                         "what the vehicles fly in)")
+    scenario = load_scenario(args.scenario)
+    vehicles = load_vehicles(args.vehicles)
+    options = LiveOptions(lead=args.lead, supervisor=args.supervisor == "on", backend=args.backend,
+                          force=args.force, quiet=args.quiet)
+    try:
+        result = fly_live(scenario, vehicles, args.out, plan_options, options)
+    except FlyError as exc:
+        print(f"rendezvous: fly --live failed: {exc}", file=sys.stderr)
+        return 1
+    _print_result(result)
+    print(f"wrote {args.out / 'report.json'}, {args.out / 'flight.png'}, {args.out / 'flight.csv'}, "
+          f"{args.out / 'plan.json'} and {len(result.missions)} missions in {args.out / 'missions'}")
+    return 0 if result.passed else 1
 
 
 def cmd_demo(args: argparse.Namespace) -> int:

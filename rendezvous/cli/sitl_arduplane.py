@@ -58,6 +58,7 @@ def cmd_sitl_arduplane(args: argparse.Namespace) -> int:
     wind = tuple(args.wind) if args.wind else scenario.flight_wind
     options = ArduPlaneFleetOptions(binary=binary, speedup=args.speed, wind=(float(wind[0]), float(wind[1])))
     previous = signal.signal(signal.SIGTERM, _sigterm)
+    previous_int = signal.signal(signal.SIGINT, _sigterm)  # also when started with SIGINT ignored
     fleet = ArduPlaneFleet(scenario, options)
     stopped_by = "duration"
     t0 = time.monotonic()
@@ -87,5 +88,6 @@ def cmd_sitl_arduplane(args: argparse.Namespace) -> int:
     finally:
         fleet.stop()
         signal.signal(signal.SIGTERM, previous)
+        signal.signal(signal.SIGINT, previous_int)
     print(f"stopped ({stopped_by}) after {time.monotonic() - t0:.0f} s; every ArduPlane process ended")
     return 0

@@ -1,0 +1,334 @@
+"""Live planning for a flying MAVLink fleet (`rendezvous fly SCENARIO --vehicles FILE --live`).
+
+`fly_live(scenario, vehicles, out, ...)` works on aircraft that are already flying (a real fleet,
+or `rendezvous sitl --backend arduplane`):
+1. connects to every vehicle (one link per connection, kept open for the whole run), asks for
+   its position, attitude, VFR_HUD, WIND and MISSION_CURRENT streams and reads ArduPlane's
+   AIRSPEED_MIN..MAX; waits for a few seconds of positions of each;
+2. reads every state and predicts each `lead` seconds (vehicle clock) ahead to a common start
+   instant (`predict_state`: a steady turn in the air plus the wind the vehicle reports);
+3. plans the scenario with its start states replaced by the predicted ones (`live_scenario`),
+   checks the plan (converged unless forced, within the limits), builds every mission for its
+   vehicle (ArduPlane: EAS inside its band, no ground-speed items) and exports them;
+4. uploads and verifies them all (`rendezvous.mav.gcs.upload.upload_all` on the same links) and
+   starts them together at the predicted instant (the start gate opens then);
+5. records the flight from telemetry (`rendezvous.workflows.live_log`) until every UAV is
+   `verify.margin_after` seconds past the rendezvous time (or `verify.timeout` later), with the
+   time-on-target supervisor (`rendezvous.mav.gcs.supervisor`) sending airspeed commands when on;
+6. writes plan.json, plan.png, missions/, flight.csv, report.json and flight.png as `fly` does
+   (`rendezvous.sim.report.flight_report`), all or nothing.
+Times in the outputs are seconds since the common start, on each vehicle's own clock.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import time
+import uuid
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rendezvous.mav.missions.geodesy import geodetic_to_local, home_of
+from rendezvous.planner.scenario import UAV, Scenario
+from rendezvous.workflows.fly import FlyError, FlyResult, _install, _say
+
+STREAMS = {33: 10.0, 30: 10.0, 74: 10.0, 168: 2.0, 42: 2.0}  # message id -> Hz (vehicle clock)
+HISTORY = 3.0  # s of positions (vehicle clock) needed before predicting
+FIT_WINDOW = 4.0  # s (vehicle clock) of history the turn rate is fitted on
+
+
+@dataclass(frozen=True)
+class LiveOptions:
+    lead: float = 30.0  # s (vehicle clock) from reading the states to the common start
+    supervisor: bool = False  # the ground station's time keeping (rendezvous.mav.gcs.supervisor)
+    backend: str = "pymavlink"
+    force: bool = False
+    quiet: bool = False
+    discovery_timeout: float = 15.0
+    max_wall: float = 1800.0  # s for the whole run
+    record_rate: float = 10.0  # Hz of flight.csv and of the positions the report uses
+    plan_picture: bool = True
+    max_error: float | None = None  # m: drop mission nodes while the cross-track error stays within
+
+
+# ------------------------------------------------------------------------------------------------
+# prediction
+
+
+def predict_state(rows: np.ndarray, wind: tuple[float, float] | None, target_boot: float, home: Any,
+                  planned_wind: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+    """The plan state (x, y, h, V, chi, gamma) of a vehicle at its clock's `target_boot`, from its
+    recent positions `rows` (`rendezvous.mav.gcs.telemetry.FIX_FIELDS`): the air-relative velocity
+    turns at the rate fitted over the last FIT_WINDOW s, the vehicle drifts with `wind`, altitude
+    held. V and chi are the predicted ground velocity less the planned wind (the planner's model)."""
+    if len(rows) < 3:
+        raise ValueError("not enough positions to predict from")
+    w = np.array(wind if wind is not None else (0.0, 0.0), dtype=float)
+    recent = rows[rows[:, 0] >= rows[-1, 0] - FIT_WINDOW]
+    if len(recent) < 3:
+        recent = rows[-3:]
+    air = recent[:, 5:7] - w
+    psi = np.unwrap(np.arctan2(air[:, 1], air[:, 0]))
+    tb = recent[:, 0] - recent[-1, 0]
+    omega, psi0 = np.polyfit(tb, psi, 1) if np.ptp(tb) > 0 else (0.0, psi[-1])
+    va = float(np.mean(np.hypot(air[:, 0], air[:, 1])))
+    last = rows[-1]
+    x0, y0, h0 = (float(v) for v in geodetic_to_local(last[2], last[3], last[4], home))
+    tau = float(target_boot - last[0])
+    if abs(omega) < 1e-4:
+        dn, de = va * math.cos(psi0) * tau, va * math.sin(psi0) * tau
+    else:
+        dn = va / omega * (math.sin(psi0 + omega * tau) - math.sin(psi0))
+        de = va / omega * (math.cos(psi0) - math.cos(psi0 + omega * tau))
+    psi1 = psi0 + omega * tau
+    ground = va * np.array([math.cos(psi1), math.sin(psi1)]) + w
+    rel = ground - np.asarray(planned_wind, dtype=float)
+    return np.array([x0 + dn + w[0] * tau, y0 + de + w[1] * tau, h0, float(np.hypot(*rel)),
+                     math.atan2(rel[1], rel[0]), 0.0])
+
+
+def live_scenario(scenario: Scenario, states: dict[int, np.ndarray]) -> Scenario:
+    """`scenario` with every UAV's start state replaced by `states[id]` (speed inside the limits)."""
+    lo, hi = scenario.limits.speed
+    uavs = []
+    for u in scenario.uavs:
+        s = states[u.id]
+        speed = float(min(max(s[3], lo + 0.1), hi - 0.1))
+        uavs.append(UAV(id=u.id, position=(float(s[0]), float(s[1]), float(s[2])), speed=speed,
+                        course=float(math.remainder(s[4], 2 * math.pi)), flight_path_angle=0.0))
+    return replace(scenario, uavs=tuple(uavs), name=f"{scenario.name}-live")
+
+
+# ------------------------------------------------------------------------------------------------
+# the run
+
+
+class _Fleet:
+    """Links, sessions and telemetry of the vehicles (closed by `close`)."""
+
+    def __init__(self, vehicles: list[Any]) -> None:
+        from rendezvous.mav.gcs.protocol import MavlinkLink, PymavlinkSession
+        from rendezvous.mav.gcs.telemetry import VehicleTelemetry
+
+        self.links: dict[str, Any] = {}
+        self.sessions: dict[int, Any] = {}
+        self.telemetry: dict[int, Any] = {}
+        for v in vehicles:
+            if v.link.key not in self.links:
+                self.links[v.link.key] = MavlinkLink(v.link)
+            s = PymavlinkSession(self.links[v.link.key], v.system_id, v.component_id, v.label)
+            self.sessions[v.uav] = s
+            self.telemetry[v.uav] = VehicleTelemetry(s.channel)
+
+    def close(self) -> None:
+        for t in self.telemetry.values():
+            t.close()
+        for link in self.links.values():
+            link.close()
+
+
+def _connect(fleet: _Fleet, vehicles: list[Any], o: LiveOptions) -> dict[int, str]:
+    from rendezvous.mav.gcs.transfer import CommandError, DiscoveryError
+
+    autopilots = {}
+    for v in vehicles:
+        s = fleet.sessions[v.uav]
+        try:
+            info = s.connect(o.discovery_timeout)
+        except DiscoveryError as exc:
+            raise FlyError(str(exc)) from None
+        autopilots[v.uav] = v.autopilot or info.autopilot_name
+        for msg_id, hz in STREAMS.items():
+            try:
+                s.client.command(511, msg_id, 1e6 / hz, timeout=0.3)  # MAV_CMD_SET_MESSAGE_INTERVAL
+            except CommandError:
+                pass  # a vehicle that streams on its own
+    deadline = time.monotonic() + max(30.0, o.discovery_timeout)
+    while True:
+        short = []
+        for uav, tel in fleet.telemetry.items():
+            rows = tel.rows()
+            if len(rows) < 10 or rows[-1, 0] - rows[0, 0] < HISTORY:
+                short.append(uav)
+        if not short:
+            return autopilots
+        if time.monotonic() > deadline:
+            raise FlyError(f"no position stream (GLOBAL_POSITION_INT) from UAV {', '.join(map(str, short))}")
+        time.sleep(0.1)
+
+
+def fly_live(scenario: Scenario, vehicles: list[Any], out: str | Path, plan_options: Any = None,
+             options: LiveOptions | None = None) -> FlyResult:
+    """Plan from the fleet's live states, upload, start together, record and report into `out`."""
+    o = options or LiveOptions()
+    out = Path(out)
+    ids = [u.id for u in scenario.uavs]
+    missing = [u for u in ids if u not in {v.uav for v in vehicles}]
+    if missing:
+        from rendezvous.infra.errors import InputError
+
+        raise InputError(None, "--vehicles", f"--live needs a vehicle for every UAV of the scenario; none "
+                                             f"for UAV {', '.join(map(str, missing))}")
+    vehicles = [v for v in vehicles if v.uav in ids]
+    t_start = time.perf_counter()
+    cpu0 = time.process_time()
+    wall: dict[str, float] = {}
+    parent = out.parent
+    parent.mkdir(parents=True, exist_ok=True)
+    tmp = parent / f".{out.name}.live-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    tmp.mkdir()
+    fleet = _Fleet(vehicles)
+    try:
+        result = _run(scenario, vehicles, fleet, o, plan_options, tmp, wall, t_start, cpu0)
+        _install(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    finally:
+        fleet.close()
+    result.out = out
+    return result
+
+
+def _run(scenario: Scenario, vehicles: list[Any], fleet: _Fleet, o: LiveOptions, plan_options: Any,
+         tmp: Path, wall: dict[str, float], t_start: float, cpu0: float) -> FlyResult:
+    from rendezvous.infra.progress import Progress
+    from rendezvous.mav.gcs.params import read_airspeed_band
+    from rendezvous.mav.gcs.upload import Missions, UploadJob, upload_all
+    from rendezvous.mav.missions.build import MissionOptions, resolve_formation_leg, timed_mission
+    from rendezvous.planner.hierarchy import PlanOptions
+    from rendezvous.planner.plan_io import save_plan
+    from rendezvous.workflows.export import check_exportable, write_missions
+    from rendezvous.workflows.plan import plan_summary, run_plan
+
+    home = home_of(scenario.origin)
+    # 1. connect
+    t0 = time.perf_counter()
+    autopilots = _connect(fleet, vehicles, o)
+    bands = {v.uav: (read_airspeed_band(fleet.sessions[v.uav].channel) if autopilots[v.uav] == "ardupilot"
+                     else None) for v in vehicles}
+    wall["connect_s"] = time.perf_counter() - t0
+
+    # 2. read and predict
+    read_at = time.monotonic()
+    rates = {u: t.clock_rate() for u, t in fleet.telemetry.items()}
+    rate = float(np.median(list(rates.values())))
+    boot0 = {u: fleet.telemetry[u].vehicle_time(read_at, rates[u]) + o.lead for u in rates}
+    start_at = read_at + o.lead / rate
+    states = {u: predict_state(fleet.telemetry[u].rows(), fleet.telemetry[u].wind, boot0[u], home,
+                               scenario.wind) for u in rates}
+    live = live_scenario(scenario, states)
+    _say(o, f"live states read (vehicle clocks at {rate:.2f} x ours); common start in {o.lead:g} s "
+            f"(vehicle time), {o.lead / rate:.1f} s from now")
+
+    # 3. plan, check, build, export
+    t0 = time.perf_counter()
+    plan = run_plan(live, plan_options or PlanOptions(), quiet=o.quiet)
+    _say(o, plan_summary(plan))
+    wall["plan_s"] = time.perf_counter() - t0
+    if not plan.converged and not o.force:
+        raise FlyError(f"the planner did not converge from the live states (status {plan.status!r}): "
+                       "nothing uploaded (--force flies it anyway)")
+    check_exportable(plan, o.force, "the live plan")
+    t0 = time.perf_counter()
+    base = resolve_formation_leg(plan, MissionOptions(max_error=o.max_error))
+    missions: dict[int, Any] = {}
+    try:
+        for v in vehicles:
+            missions[v.uav] = timed_mission(plan, v.uav, replace(base, autopilot=autopilots[v.uav],
+                                                                 airspeed_band=bands[v.uav]))
+    except ValueError as exc:
+        raise FlyError(f"refused: {exc}") from None
+    if o.plan_picture:
+        from rendezvous.workflows.plan import write_plan_outputs
+
+        write_plan_outputs(plan, tmp)
+    else:
+        save_plan(plan, tmp / "plan.json")
+    write_missions(plan, missions, tmp / "missions", "qgc")
+    wall["export_s"] = time.perf_counter() - t0
+    left = start_at - time.monotonic()
+    if left < 1.0:
+        raise FlyError(f"planning took too long: the common start was {-left:.1f} s ago; give a longer "
+                       "--lead (seconds of vehicle time)")
+
+    # 4. upload, verify, start together at the predicted instant
+    t0 = time.perf_counter()
+    jobs = [UploadJob(v, lambda _ap, u=v.uav: Missions(missions[u].items)) for v in vehicles]
+    reports = upload_all(jobs, backend=o.backend, start=True, start_at=start_at, links=fleet.links,
+                         progress=Progress("upload", quiet=o.quiet))
+    wall["upload_s"] = time.perf_counter() - t0
+    failed = [r for r in reports if not r.ok]
+    if failed:
+        raise FlyError("upload failed: " + "; ".join(f"{r.label}: {r.stage}: {r.error}" for r in failed))
+    released = reports[0].extra.get("released_at", start_at)
+    late = released - start_at
+
+    # 5. record (and keep time)
+    supervisor = None
+    if o.supervisor:
+        from rendezvous.mav.gcs.supervisor import Supervisor
+
+        supervisor = Supervisor({v.uav: missions[v.uav] for v in vehicles}, fleet.sessions, fleet.telemetry,
+                                boot0, home, bands)
+    t0 = time.perf_counter()
+    tf = scenario.rendezvous_time
+    ver = scenario.verify
+    end_t, limit_t = tf + ver.margin_after, tf + ver.margin_after + ver.timeout
+    progress = Progress("flight", quiet=o.quiet)
+    deadline = time.monotonic() + o.max_wall
+    while True:
+        now = time.monotonic()
+        t_now = min(fleet.telemetry[u].vehicle_time(now, rates[u]) - boot0[u] for u in rates)
+        if supervisor is not None:
+            supervisor.step(now)
+        passed = [u for u in rates if any(s >= missions[u].rendezvous_seq
+                                          for _, s in fleet.telemetry[u].reached_since(boot0[u]))]
+        progress.update(f"t = {t_now:6.1f} s (rendezvous at {tf:g} s), {len(passed)}/{len(rates)} UAVs past "
+                        "their rendezvous point" + (f"; {supervisor.status()}" if supervisor else ""))
+        if (t_now >= end_t and len(passed) == len(rates)) or t_now >= limit_t:
+            break
+        if now > deadline:
+            raise FlyError(f"the flight did not end within {o.max_wall:g} s of wall time")
+        time.sleep(0.1 if supervisor is None else supervisor.period / rate)
+    wall["flight_s"] = time.perf_counter() - t0
+    progress.done(f"recorded {t_now:.1f} s of flight")
+
+    # 6. report
+    from rendezvous.infra.output import write_json
+    from rendezvous.plots.flight import plot_flight_report
+    from rendezvous.sim.report import flight_report, planned_track
+    from rendezvous.workflows.live_log import flight_log
+
+    t0 = time.perf_counter()
+    log = flight_log(fleet.telemetry, boot0, t_now, home, o.record_rate,
+                     supervisor.errors() if supervisor else None)
+    planned = planned_track(plan, 1.0 / log.rate)
+    flight = {"live": True, "airframe": "ArduPlane SITL or real aircraft (live)",
+              "vehicle_clock_rate": rate, "lead_s": o.lead, "start_late_s": late,
+              "planned_wind_mps": list(plan.scenario.wind),
+              "reported_wind_mps": {str(u): t.wind for u, t in fleet.telemetry.items()},
+              "airspeed_band_mps_eas": {str(u): None if b is None else [b.minimum, b.maximum]
+                                        for u, b in bands.items()},
+              "start_ack_s": {str(r.uav): r.start_ack_s for r in reports},
+              "upload_attempts": {str(r.uav): r.attempts for r in reports},
+              "backend": o.backend, "autopilot": {str(u): a for u, a in autopilots.items()},
+              "supervisor": supervisor.summary() if supervisor else None,
+              "stopped": "finished" if t_now < limit_t else "timeout"}
+    seqs = {u: m.rendezvous_seq for u, m in missions.items()}
+    report = flight_report(plan, log, ver, scenario.separation, seqs, wall, flight, planned)
+    log.write_csv(tmp / "flight.csv")
+    plot_flight_report(plan, log, report, tmp / "flight.png", planned)
+    wall["report_s"] = time.perf_counter() - t0
+    wall["total_s"] = time.perf_counter() - t_start
+    wall["cpu_s"] = time.process_time() - cpu0
+    report["wall_time_s"] = dict(wall)
+    report["warnings"] = [] if late < 0.5 else [f"started {late:.1f} s after the predicted instant"]
+    write_json(tmp / "report.json", report)
+    return FlyResult(out=tmp, plan=plan, report=report, log=log, missions=missions, uploads=reports,
+                     wall=wall)
