@@ -13,8 +13,8 @@ Then, over SERIAL1 (TCP 5762 + 10 N, so that SERIAL0 stays free for the user's g
 each aircraft is set up in its own thread: wait for the mission store, arm (retried until the GPS
 fix is in), TAKEOFF mode (insisted on until it climbs: ArduPlane may drop back to MANUAL when it
 is entered early), climb to the take-off altitude, then MAV_CMD_DO_REPOSITION (GUIDED) to
-its scenario start position and altitude with a loiter radius of 1.25 V^2 / lateral acceleration
-limit, and wait until it circles there (`holding`: within 60 m of the circle and 15 m of the
+its scenario start position and altitude with a loiter radius of 0.65 V^2 / lateral acceleration
+limit (>= 80 m), and wait until it circles there (`holding`: within 60 m of the circle and 15 m of the
 altitude for 20 s). GUIDED, not an AUTO loiter: a new mission can
 be uploaded and its current item set without the aircraft leaving its loiter until AUTO starts it.
 
@@ -63,7 +63,7 @@ class ArduPlaneFleetOptions:
     speedup: float = 1.0
     wind: tuple[float, float] = (0.0, 0.0)  # north, east m/s the aircraft fly in (SITL)
     takeoff_altitude: float = 50.0  # m above home
-    loiter_radius: float | None = None  # m; None: 1.25 V^2 / lateral acceleration limit (>= 80 m)
+    loiter_radius: float | None = None  # m; None: 0.65 V^2 / lateral acceleration limit (>= 80 m)
     parm_files: tuple[Path, ...] | None = None  # None: those beside the binary
     setup_timeout: float = 900.0  # s of wall time for every aircraft to reach its loiter
 
@@ -76,7 +76,9 @@ def airspeed_band(scenario: Scenario) -> tuple[int, int]:
 
 
 def loiter_radius(scenario: Scenario, speed: float) -> float:
-    return max(80.0, 1.25 * speed**2 / scenario.limits.accel_max[1])
+    """The hold circle: small enough to stay clear of obstacles near the starts (about 30 deg of
+    bank at 27 m/s), never below ArduPlane's default 80 m."""
+    return max(80.0, 0.65 * speed**2 / scenario.limits.accel_max[1])
 
 
 def fleet_parameters(scenario: Scenario, uav_speed: float, options: ArduPlaneFleetOptions
@@ -143,7 +145,8 @@ class ArduPlaneFleet:
         self.scenario = scenario
         self.options = options
         self.home = home_of(scenario.origin)
-        self.aircraft = [Aircraft(u.id, tuple(u.position), loiter_radius(scenario, u.speed))
+        self.aircraft = [Aircraft(u.id, tuple(u.position),
+                                  options.loiter_radius or loiter_radius(scenario, u.speed))
                          for u in scenario.uavs]
         self._stop = threading.Event()
         self._tmp = Path(tempfile.mkdtemp(prefix="arduplane-fleet-"))

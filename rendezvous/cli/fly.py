@@ -62,8 +62,8 @@ def register(sub: Any, bench: Any) -> None:
                    help="with --live: the vehicles (e.g. written by rendezvous sitl --backend arduplane)")
     p.add_argument("--lead", type=number(5.0, 600.0, what="seconds in 5..600"), default=30.0, metavar="S",
                    help="with --live: seconds (vehicle clock) from reading the states to the common start")
-    p.add_argument("--supervisor", choices=("on", "off"), default="off",
-                   help="with --live: the ground station's time-on-target airspeed commands (default off)")
+    p.add_argument("--supervisor", choices=("on", "off"), default="on",
+                   help="with --live: the ground station's time-on-target airspeed commands (default on)")
     add_plan_options(p)
     p.set_defaults(func=cmd_fly)
 

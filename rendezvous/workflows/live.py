@@ -7,14 +7,16 @@ or `rendezvous sitl --backend arduplane`):
    AIRSPEED_MIN..MAX; waits for a few seconds of positions of each;
 2. reads every state and predicts each `lead` seconds (vehicle clock) ahead to a common start
    instant (`predict_state`: a steady turn in the air plus the wind the vehicle reports);
-3. plans the scenario with its start states replaced by the predicted ones (`live_scenario`),
-   checks the plan (converged unless forced, within the limits), builds every mission for its
-   vehicle (ArduPlane: EAS inside its band, no ground-speed items) and exports them;
+3. plans the scenario with its start states replaced by the predicted ones (`live_scenario`;
+   from newer states again, up to `plan_attempts` times, while the planner does not converge:
+   aircraft circling in loiters start on any heading), checks the plan (converged unless forced,
+   within the limits), builds every mission for its vehicle (ArduPlane: EAS inside its band, no
+   ground-speed items) and exports them;
 4. uploads and verifies them all (`rendezvous.mav.gcs.upload.upload_all` on the same links) and
    starts them together at the predicted instant (the start gate opens then);
 5. records the flight from telemetry (`rendezvous.workflows.live_log`) until every UAV is
    `verify.margin_after` seconds past the rendezvous time (or `verify.timeout` later), with the
-   time-on-target supervisor (`rendezvous.mav.gcs.supervisor`) sending airspeed commands when on;
+   time-on-target supervisor (`rendezvous.workflows.supervisor`) sending airspeed commands when on;
 6. writes plan.json, plan.png, missions/, flight.csv, report.json and flight.png as `fly` does
    (`rendezvous.sim.report.flight_report`), all or nothing.
 Times in the outputs are seconds since the common start, on each vehicle's own clock.
@@ -45,7 +47,7 @@ FIT_WINDOW = 4.0  # s (vehicle clock) of history the turn rate is fitted on
 @dataclass(frozen=True)
 class LiveOptions:
     lead: float = 30.0  # s (vehicle clock) from reading the states to the common start
-    supervisor: bool = False  # the ground station's time keeping (rendezvous.mav.gcs.supervisor)
+    supervisor: bool = True  # the ground station's time keeping (rendezvous.mav.gcs.supervisor)
     backend: str = "pymavlink"
     force: bool = False
     quiet: bool = False
@@ -54,6 +56,7 @@ class LiveOptions:
     record_rate: float = 10.0  # Hz of flight.csv and of the positions the report uses
     plan_picture: bool = True
     max_error: float | None = None  # m: drop mission nodes while the cross-track error stays within
+    plan_attempts: int = 4  # states read and planned again while the planner does not converge
 
 
 # ------------------------------------------------------------------------------------------------
@@ -214,26 +217,30 @@ def _run(scenario: Scenario, vehicles: list[Any], fleet: _Fleet, o: LiveOptions,
                      else None) for v in vehicles}
     wall["connect_s"] = time.perf_counter() - t0
 
-    # 2. read and predict
-    read_at = time.monotonic()
-    rates = {u: t.clock_rate() for u, t in fleet.telemetry.items()}
-    rate = float(np.median(list(rates.values())))
-    boot0 = {u: fleet.telemetry[u].vehicle_time(read_at, rates[u]) + o.lead for u in rates}
-    start_at = read_at + o.lead / rate
-    states = {u: predict_state(fleet.telemetry[u].rows(), fleet.telemetry[u].wind, boot0[u], home,
-                               scenario.wind) for u in rates}
-    live = live_scenario(scenario, states)
-    _say(o, f"live states read (vehicle clocks at {rate:.2f} x ours); common start in {o.lead:g} s "
-            f"(vehicle time), {o.lead / rate:.1f} s from now")
-
-    # 3. plan, check, build, export
+    # 2.-3. read, predict and plan (again from newer states while the planner does not converge)
     t0 = time.perf_counter()
-    plan = run_plan(live, plan_options or PlanOptions(), quiet=o.quiet)
-    _say(o, plan_summary(plan))
+    for attempt in range(1, o.plan_attempts + 1):
+        read_at = time.monotonic()
+        rates = {u: t.clock_rate() for u, t in fleet.telemetry.items()}
+        rate = float(np.median(list(rates.values())))
+        boot0 = {u: fleet.telemetry[u].vehicle_time(read_at, rates[u]) + o.lead for u in rates}
+        start_at = read_at + o.lead / rate
+        states = {u: predict_state(fleet.telemetry[u].rows(), fleet.telemetry[u].wind, boot0[u], home,
+                                   scenario.wind) for u in rates}
+        live = live_scenario(scenario, states)
+        _say(o, f"live states read (vehicle clocks at {rate:.2f} x ours); common start in {o.lead:g} s "
+                f"(vehicle time), {o.lead / rate:.1f} s from now")
+        plan = run_plan(live, plan_options or PlanOptions(), quiet=o.quiet)
+        _say(o, plan_summary(plan))
+        if plan.converged or o.force:
+            break
+        _say(o, f"the planner did not converge from these states (status {plan.status!r}, try {attempt} "
+                f"of {o.plan_attempts})")
     wall["plan_s"] = time.perf_counter() - t0
+    wall["plan_attempts"] = attempt
     if not plan.converged and not o.force:
-        raise FlyError(f"the planner did not converge from the live states (status {plan.status!r}): "
-                       "nothing uploaded (--force flies it anyway)")
+        raise FlyError(f"the planner did not converge from the live states in {o.plan_attempts} tries "
+                       f"(status {plan.status!r}): nothing uploaded (--force flies it anyway)")
     check_exportable(plan, o.force, "the live plan")
     t0 = time.perf_counter()
     base = resolve_formation_leg(plan, MissionOptions(max_error=o.max_error))
@@ -272,10 +279,10 @@ def _run(scenario: Scenario, vehicles: list[Any], fleet: _Fleet, o: LiveOptions,
     # 5. record (and keep time)
     supervisor = None
     if o.supervisor:
-        from rendezvous.mav.gcs.supervisor import Supervisor
+        from rendezvous.workflows.supervisor import Supervisor
 
-        supervisor = Supervisor({v.uav: missions[v.uav] for v in vehicles}, fleet.sessions, fleet.telemetry,
-                                boot0, home, bands)
+        supervisor = Supervisor(plan, {v.uav: missions[v.uav] for v in vehicles}, fleet.sessions,
+                                fleet.telemetry, boot0, home, bands, rates)
     t0 = time.perf_counter()
     tf = scenario.rendezvous_time
     ver = scenario.verify

@@ -1,0 +1,55 @@
+"""`fly --live` on real ArduPlane SITL aircraft (slow; binary from $RENDEZVOUS_ARDUPLANE): two
+aircraft held in loiters at the paper V starts (ArduPlane twin config) are planned from their
+live states, uploaded, started together and recorded from telemetry, with the time-on-target
+supervisor commanding their airspeeds; the report keeps time and separation."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import pytest
+from rendezvous.mav.gcs.vehicles import Vehicle
+from rendezvous.mav.links import parse_link
+from rendezvous.planner.scenario import load_scenario
+from rendezvous.sim.arduplane import find_arduplane, why_no_arduplane
+from rendezvous.sim.arduplane_fleet import ArduPlaneFleet, ArduPlaneFleetOptions
+
+from rendezvous.workflows.live import LiveOptions, fly_live
+
+BINARY = find_arduplane()
+ROOT = Path(__file__).resolve().parents[2]
+pytestmark = [pytest.mark.slow,
+              pytest.mark.skipif(BINARY is None, reason=f"no ArduPlane SITL: {why_no_arduplane()}")]
+
+
+def test_two_arduplanes_fly_live_with_the_supervisor(tmp_path):
+    scenario = load_scenario(ROOT / "configs" / "paper-v-arduplane.toml").first(2)
+    with ArduPlaneFleet(scenario, ArduPlaneFleetOptions(binary=BINARY, speedup=4.0)) as fleet:
+        fleet.start()
+        fleet.wait_holding(300.0)
+        vehicles = [Vehicle(uav=u, connection=c, link=parse_link(c), system_id=s)
+                    for u, c, s in fleet.connections]
+        result = fly_live(scenario, vehicles, tmp_path / "out",
+                          options=LiveOptions(lead=60.0, supervisor=True, quiet=True))
+    out = tmp_path / "out"
+    for name in ("plan.json", "plan.png", "missions", "flight.csv", "report.json", "flight.png"):
+        assert (out / name).exists(), name
+    r = json.loads((out / "report.json").read_text())
+    assert r["flight"]["live"] and abs(r["flight"]["start_late_s"]) < 0.5
+    sup = r["flight"]["supervisor"]["uavs"]
+    assert all(s["commanding"] and s["commands"] > 20 and s["acked"] > 0.9 * s["commands"]
+               for s in sup.values())
+    assert r["checks"]["rendezvous_reached"]["pass"]
+    assert r["arrival_spread_s"] <= 1.0
+    assert all(abs(u["arrival_delay_s"]) <= 1.0 for u in r["uavs"].values())
+    assert r["min_separation_m"]["value"] >= scenario.separation
+    assert r["formation_error_m"]["max"] <= 15.0
+    with (out / "flight.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert {int(row["uav"]) for row in rows} == {1, 2}
+    t = sorted({float(row["t_s"]) for row in rows})
+    assert t[0] == 0.0 and t[-1] >= scenario.rendezvous_time and math.isclose(t[1] - t[0], 0.1, abs_tol=1e-6)
+    assert result.report["wall_time_s"]["cpu_s"] > 0
