@@ -63,6 +63,22 @@ def register(sub: Any, bench: Any) -> None:
     b.add_argument("--out", type=Path, default=None, metavar="DIR", help="also write DIR/bench_sitl.json")
     b.set_defaults(func=cmd_bench_sitl)
 
+    a = bench.add_parser("arduplane", help="ArduPlane SITL aircraft through fly --live, supervisor off "
+                                           "and on, calm and in an unknown wind")
+    a.add_argument("--scenario", type=Path, default=None, metavar="SCENARIO.toml",
+                   help="default: configs/paper-v-arduplane.toml")
+    a.add_argument("--arduplane", type=Path, default=None, metavar="PATH",
+                   help="default: $RENDEZVOUS_ARDUPLANE")
+    a.add_argument("--uavs", type=int, default=None, metavar="N", help="only the first N UAVs")
+    a.add_argument("--wind", type=float, nargs=2, action="append", default=None, metavar=("N", "E"),
+                   help="wind cases (repeatable; default 0 0 and 5 0)")
+    a.add_argument("--speed", type=nonnegative, default=4.0, metavar="X",
+                   help="ArduPlane speed-up (default 4)")
+    a.add_argument("--lead", type=nonnegative, default=150.0, metavar="S",
+                   help="seconds of vehicle time from reading the states to the start (default 150)")
+    a.add_argument("--out", type=Path, default=Path("out/bench-arduplane"), metavar="DIR")
+    a.set_defaults(func=cmd_bench_arduplane)
+
 
 def cmd_sitl(args: argparse.Namespace) -> int:
     import time
@@ -137,6 +153,12 @@ def cmd_sitl(args: argparse.Namespace) -> int:
         plot_flight(log, scenario, picture)
         print(f"wrote {args.log} and {picture}")
     return 0
+
+
+def cmd_bench_arduplane(args: argparse.Namespace) -> int:
+    from rendezvous.bench.arduplane import run
+
+    return run(args.scenario, args.arduplane, args.uavs, args.wind, args.speed, args.lead, args.out)
 
 
 def cmd_bench_sitl(args: argparse.Namespace) -> int:

@@ -55,7 +55,8 @@ class LiveOptions:
     max_wall: float = 1800.0  # s for the whole run
     record_rate: float = 10.0  # Hz of flight.csv and of the positions the report uses
     plan_picture: bool = True
-    max_error: float | None = None  # m: drop mission nodes while the cross-track error stays within
+    max_error: float | None = 5.0  # m: drop mission nodes while the cross-track error stays within
+    # (fewer, longer legs: ArduPlane cuts corners on short ones and switches waypoints early)
     plan_attempts: int = 4  # states read and planned again while the planner does not converge
 
 

@@ -11,6 +11,8 @@ import math
 from pathlib import Path
 
 import pytest
+from rendezvous.mav.gcs.params import MISSION_SENSITIVE, read_params
+from rendezvous.mav.gcs.protocol import MavlinkLink, PymavlinkSession
 from rendezvous.mav.gcs.vehicles import Vehicle
 from rendezvous.mav.links import parse_link
 from rendezvous.planner.scenario import load_scenario
@@ -34,6 +36,14 @@ def test_two_arduplanes_fly_live_with_the_supervisor(tmp_path):
                     for u, c, s in fleet.connections]
         result = fly_live(scenario, vehicles, tmp_path / "out",
                           options=LiveOptions(lead=60.0, supervisor=True, quiet=True))
+        link = MavlinkLink(vehicles[0].link)  # the mission flown, no parameter was left changed
+        try:
+            s = PymavlinkSession(link, vehicles[0].system_id)
+            s.connect(10.0)
+            after = read_params(s.channel, MISSION_SENSITIVE)
+        finally:
+            link.close()
+    assert after["MIN_GROUNDSPEED"] == 0.0 and after["AIRSPEED_CRUISE"] == pytest.approx(25.7, abs=0.05)
     out = tmp_path / "out"
     for name in ("plan.json", "plan.png", "missions", "flight.csv", "report.json", "flight.png"):
         assert (out / name).exists(), name
