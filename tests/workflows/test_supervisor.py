@@ -1,0 +1,115 @@
+"""The live prediction and the time-on-target supervisor on real MAVLink messages (no SITL): a
+steady loiter is predicted ahead to within a metre, lateness is measured along the plan's path,
+commands go out as DO_CHANGE_SPEED over a real UDP link inside the band, a vehicle without a band is
+only watched, and a telemetry gap stops the commands and is reported."""
+
+from __future__ import annotations
+
+import math
+import socket
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rendezvous.mav.gcs.protocol import MavlinkLink
+from rendezvous.mav.gcs.telemetry import VehicleTelemetry
+from rendezvous.mav.links import mavlink_module, parse_link
+from rendezvous.mav.missions.airspeed import AirspeedBand, tas_from_eas
+from rendezvous.mav.missions.build import MissionOptions, build_missions
+from rendezvous.mav.missions.geodesy import home_of, local_to_geodetic
+from rendezvous.planner.assignment import assign
+from rendezvous.planner.guess import guess_plan
+from rendezvous.planner.scenario import load_scenario
+from rendezvous.sim.report import planned_track
+
+from rendezvous.workflows.live import predict_state
+from rendezvous.workflows.supervisor import Supervisor
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def gpi(boot: float, x: float, y: float, h: float, vn: float, ve: float, home) -> object:
+    lat, lon, alt = local_to_geodetic(x, y, h, home)
+    return mavlink_module().MAVLink_global_position_int_message(
+        int(boot * 1e3), int(round(float(lat) * 1e7)), int(round(float(lon) * 1e7)), int(float(alt) * 1e3),
+        int(h * 1e3), int(vn * 100), int(ve * 100), 0, 0)
+
+
+class Session:
+    def __init__(self, channel) -> None:
+        self.channel = channel
+
+
+def test_a_steady_loiter_is_predicted_ahead():
+    home = (47.397742, 8.545594, 488.0)
+    tel = VehicleTelemetry(MavlinkLink(parse_link("udpout:127.0.0.1:9")).channel(1))
+    r, v = 120.0, 27.0
+    w = v / r
+    for k in range(60):  # 6 s at 10 Hz, counter-clockwise seen from above (x north, y east)
+        t = 0.1 * k
+        a = w * t
+        tel._on(gpi(100.0 + t, r * math.cos(a), r * math.sin(a), 600.0, -v * math.sin(a), v * math.cos(a),
+                    home))
+    ahead = 30.0
+    s = predict_state(tel.rows(), None, 100.0 + 5.9 + ahead, home)
+    a = w * (5.9 + ahead)
+    assert math.hypot(s[0] - r * math.cos(a), s[1] - r * math.sin(a)) < 1.5
+    assert s[3] == pytest.approx(v, abs=0.1) and s[2] == pytest.approx(600.0, abs=0.01)
+    assert math.remainder(s[4] - (a + math.pi / 2), 2 * math.pi) == pytest.approx(0.0, abs=0.02)
+
+
+def test_supervisor_measures_lateness_and_commands_inside_the_band():
+    scenario = load_scenario(ROOT / "configs" / "paper-v-arduplane.toml").first(2)
+    plan = guess_plan(scenario, assign(scenario))
+    missions = build_missions(plan, MissionOptions(autopilot="ardupilot"))
+    home = home_of(scenario.origin)
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    rx.settimeout(2.0)
+    link = MavlinkLink(parse_link(f"udpout:127.0.0.1:{rx.getsockname()[1]}"), heartbeat=False).open()
+    try:
+        sessions = {u: Session(link.channel(u)) for u in (1, 2)}
+        tels = {u: VehicleTelemetry(sessions[u].channel) for u in (1, 2)}
+        band = AirspeedBand(18.0, 33.0)
+        sup = Supervisor(plan, missions, sessions, tels, {1: 100.0, 2: 100.0}, home, {1: band, 2: None},
+                         {1: 1.0, 2: 1.0})
+        t_plan, states = planned_track(plan, 0.1)
+        late = 3.0  # both fly their path 3 s behind it
+        for k in range(0, 200):
+            t = 20.0 + 0.1 * k
+            for i, u in enumerate((1, 2)):
+                s = np.array([np.interp(t - late, t_plan, states[i, :, c]) for c in range(6)])
+                vn, ve = s[3] * math.cos(s[4]), s[3] * math.sin(s[4])
+                tels[u]._on(gpi(100.0 + t, s[0], s[1], s[2], vn, ve, home))
+            sup.step()
+        sent = []
+        ml = mavlink_module().MAVLink(None)
+        while True:
+            try:
+                data = rx.recv(512)
+            except TimeoutError:
+                break
+            for m in ml.parse_buffer(data) or []:
+                if m.get_type() == "COMMAND_LONG":
+                    sent.append(m)
+            if len(sent) >= sup.tracks[1].sent:
+                break
+        summary = sup.summary()["uavs"]
+        assert summary["2"]["commands"] == 0 and not summary["2"]["commanding"]  # only watched
+        assert summary["1"]["commands"] == len(sent) > 5
+        assert all(m.command == 178 and m.target_system == 1 and m.param1 == 0 for m in sent)
+        assert all(band.minimum + 0.5 <= m.param2 <= band.maximum - 0.5 for m in sent)
+        hist = np.array(sup.tracks[1].history)
+        assert hist[-1, 1] == pytest.approx(late, abs=0.3)  # lateness measured along the path
+        i = int(np.searchsorted(t_plan, 40.0 - late))
+        planned = float(tas_from_eas(sent[-1].param2, 488.0 + states[0, i, 2]))
+        assert planned > states[0, i, 3] + 0.5  # late: faster than the plan
+        # a telemetry gap: no positions for longer than `gap`: no commands, and it is counted
+        before = sup.tracks[1].sent
+        time.sleep(sup.o.gap + 0.2)
+        sup.step()
+        assert sup.tracks[1].sent == before and sup.summary()["uavs"]["1"]["telemetry_gaps"] == 1
+    finally:
+        link.close()
+        rx.close()
