@@ -69,7 +69,9 @@ def predict_state(rows: np.ndarray, wind: tuple[float, float] | None, target_boo
     """The plan state (x, y, h, V, chi, gamma) of a vehicle at its clock's `target_boot`, from its
     recent positions `rows` (`rendezvous.mav.gcs.telemetry.FIX_FIELDS`): the air-relative velocity
     turns at the rate fitted over the last FIT_WINDOW s, the vehicle drifts with `wind`, altitude
-    held. V and chi are the predicted ground velocity less the planned wind (the planner's model)."""
+    held. V is the air-relative speed (the aircraft's true airspeed: in a wind the planner does not
+    know, its ground speed around a loiter swings by twice the wind, which the plan could not start
+    from), chi the course of the predicted ground velocity less the planned wind."""
     if len(rows) < 3:
         raise ValueError("not enough positions to predict from")
     w = np.array(wind if wind is not None else (0.0, 0.0), dtype=float)
@@ -92,13 +94,13 @@ def predict_state(rows: np.ndarray, wind: tuple[float, float] | None, target_boo
     psi1 = psi0 + omega * tau
     ground = va * np.array([math.cos(psi1), math.sin(psi1)]) + w
     rel = ground - np.asarray(planned_wind, dtype=float)
-    return np.array([x0 + dn + w[0] * tau, y0 + de + w[1] * tau, h0, float(np.hypot(*rel)),
-                     math.atan2(rel[1], rel[0]), 0.0])
+    return np.array([x0 + dn + w[0] * tau, y0 + de + w[1] * tau, h0, va, math.atan2(rel[1], rel[0]), 0.0])
 
 
 def live_scenario(scenario: Scenario, states: dict[int, np.ndarray]) -> Scenario:
-    """`scenario` with every UAV's start state replaced by `states[id]` (speed inside the limits)."""
-    lo, hi = scenario.limits.speed
+    """`scenario` with every UAV's start state replaced by `states[id]` (speed inside the band the
+    planner may use)."""
+    lo, hi = scenario.limits.planning_speed
     uavs = []
     for u in scenario.uavs:
         s = states[u.id]
