@@ -33,6 +33,14 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, run_cli, monkeypatch):
     assert code == 2 and "--arduplane" in err and "no such file" in err
     code, _, err = run_cli("sitl", SCENARIO, "--backend", "arduplane", "--hold")
     assert code == 2 and "--hold: not with --backend arduplane" in err
+    out = tmp_path / "out"
+    code, _, err = run_cli("fly", SCENARIO, "--out", out, "--live")
+    assert code == 2 and err.count("\n") == 1 and "--live: needs --vehicles FILE" in err
+    code, _, err = run_cli("fly", SCENARIO, "--out", out, "--live", "--vehicles", tmp_path / "v.toml",
+                           "--wind", 1, 2)
+    assert code == 2 and "--wind: not with --live" in err
+    code, _, err = run_cli("fly", SCENARIO, "--out", out, "--live", "--vehicles", tmp_path / "v.toml")
+    assert code == 2 and "v.toml: no such file" in err and not out.exists()
 
 
 def test_airspeed_band_holds_the_scenario_limits_as_eas():
