@@ -97,7 +97,8 @@ NOT_FATAL = (MAV_MISSION_INVALID_SEQUENCE, MAV_MISSION_OPERATION_CANCELLED)
 RESTARTABLE = (MAV_MISSION_OPERATION_CANCELLED, MAV_MISSION_ERROR)
 
 PROTOCOL_TYPES = frozenset({"MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ITEM", "MISSION_ITEM_INT",
-                            "MISSION_COUNT", "MISSION_ACK", "COMMAND_ACK", "MISSION_ITEM_REACHED"})
+                            "MISSION_COUNT", "MISSION_ACK", "COMMAND_ACK", "MISSION_ITEM_REACHED",
+                            "PARAM_VALUE"})
 UPLOAD_REPLIES = frozenset({"MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"})
 GCS_HEARTBEAT_PERIOD = 1.0
 DOWNLOAD_WALK_BACK = 4  # earlier items asked for again when a download request goes unanswered
@@ -116,6 +117,7 @@ class Channel:
         self.latest: dict[str, Any] = {}
         self.statustexts: deque[str] = deque(maxlen=20)
         self.heartbeat_at: float | None = None
+        self.taps: list[Callable[[Any], None]] = []  # called with every message, in the reader thread
 
     def put(self, msg: Any) -> None:
         kind = msg.get_type()
@@ -128,6 +130,8 @@ class Channel:
             if kind in PROTOCOL_TYPES:
                 self._inbox.append(msg)
             self._cond.notify_all()
+        for tap in self.taps:
+            tap(msg)
 
     def recv(self, types: frozenset[str] | set[str], timeout: float,
              match: Callable[[Any], bool] | None = None) -> Any:

@@ -5,7 +5,9 @@
 MAVSDK (`rendezvous.mav.gcs.mavsdk_backend`); vehicles that share a connection share one link. For each
 vehicle: discovery by HEARTBEAT (`discovery_timeout`), the autopilot decided (vehicles file, else
 the caller's choice, else the HEARTBEAT's autopilot field), the mission built for it by the job's
-`build(autopilot)`, then for the fence (when asked) and the mission: upload, download, compare
+`build(autopilot)` (with `facts`: `build(VehicleFacts)`, which carries an ArduPilot vehicle's
+AIRSPEED_MIN..MAX read from its parameters, `rendezvous.mav.gcs.params`), then for the fence (when
+asked) and the mission: upload, download, compare
 with the autopilot's rounding (`rendezvous.mav.gcs.compare`). A transfer that times out is tried again (up to
 `attempts` times: the vehicle keeps its previous list meanwhile) while the vehicle's HEARTBEAT is
 still heard; a refusal, or a vehicle gone silent, ends it at once.
@@ -31,8 +33,10 @@ from typing import Any
 
 from rendezvous.mav.dialect import autopilot as autopilot_named
 from rendezvous.mav.gcs.compare import compare_missions
+from rendezvous.mav.gcs.params import read_airspeed_band
 from rendezvous.mav.gcs.transfer import CommandError, MissionTimeout, TransferTiming, VerifyError
 from rendezvous.mav.gcs.vehicles import Vehicle
+from rendezvous.mav.missions.airspeed import AirspeedBand
 from rendezvous.mav.missions.items import MISSION_TYPE_FENCE, MISSION_TYPE_MISSION, MissionItem
 from rendezvous.mav.wire import command_result_name, mission_type_name
 
@@ -48,10 +52,19 @@ class Missions:
     fence: list[MissionItem] | None = None
 
 
+@dataclass(frozen=True)
+class VehicleFacts:
+    """What the uploader learnt about a vehicle before building its mission."""
+
+    autopilot: str
+    airspeed_band: AirspeedBand | None = None  # ArduPlane's AIRSPEED_MIN..MAX, read from its parameters
+
+
 @dataclass
 class UploadJob:
     vehicle: Vehicle
-    build: Callable[[str], Missions]  # autopilot name -> the items for it
+    build: Callable[[Any], Missions]  # autopilot name (or VehicleFacts with facts=True) -> the items
+    facts: bool = False  # read the vehicle's airspeed band (ArduPilot, pymavlink) and pass VehicleFacts
 
 
 @dataclass
@@ -87,8 +100,9 @@ class VehicleReport:
 class StartGate:
     """Releases every vehicle that arrived ready at one moment, once all vehicles have arrived."""
 
-    def __init__(self, parties: int) -> None:
+    def __init__(self, parties: int, release_at: float | None = None) -> None:
         self.parties = parties
+        self.release_at = release_at  # time.monotonic() not to release before
         self._cond = threading.Condition()
         self._arrived = 0
         self._failed: list[str] = []
@@ -101,6 +115,8 @@ class StartGate:
             if not ready:
                 self._failed.append(label)
             if self._arrived >= self.parties:
+                if self.release_at is not None and not self._failed:
+                    time.sleep(max(0.0, self.release_at - time.monotonic()))
                 self.released_at = time.monotonic()
                 self._cond.notify_all()
             else:
@@ -197,7 +213,14 @@ def _run_vehicle(job: UploadJob, session: Any, report: VehicleReport, *, autopil
         ap = job.vehicle.autopilot or autopilot or info.autopilot_name
         report.autopilot = ap
         report.stage = "build"
-        missions = job.build(ap)
+        if job.facts:
+            band = None
+            if ap == "ardupilot" and hasattr(session, "channel"):
+                band = read_airspeed_band(session.channel)
+                report.extra["airspeed_band"] = None if band is None else [band.minimum, band.maximum]
+            missions = job.build(VehicleFacts(ap, band))
+        else:
+            missions = job.build(ap)
         report.items = len(missions.mission)
         if fence and missions.fence:
             report.fence_items = len(missions.fence)
@@ -225,6 +248,7 @@ def _run_vehicle(job: UploadJob, session: Any, report: VehicleReport, *, autopil
                 "not started: the start gate timed out"
             report.progress = "not started"
             return
+        report.extra["released_at"] = released
         report.start_sent_s = time.monotonic() - released
         result = session.start(ap)
         report.start_ack_s = time.monotonic() - released
@@ -248,15 +272,20 @@ def _run_vehicle(job: UploadJob, session: Any, report: VehicleReport, *, autopil
 def upload_all(jobs: list[UploadJob], *, backend: str = "pymavlink", autopilot: str | None = None,
                fence: bool = False, start: bool = False, discovery_timeout: float = 10.0,
                arm_timeout: float = 30.0, signing: Any = None, timing: TransferTiming | None = None,
-               attempts: int = 3, progress: Any = None) -> list[VehicleReport]:
-    """Upload (and verify, and optionally start) every job in parallel; one report per job."""
+               attempts: int = 3, progress: Any = None, start_at: float | None = None,
+               links: dict[str, Any] | None = None) -> list[VehicleReport]:
+    """Upload (and verify, and optionally start) every job in parallel; one report per job.
+
+    start_at: with `start`, the gate is not released before this `time.monotonic()` (a start
+    planned for a given instant); links: open links (by `Link.key`) to use, left open."""
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}")
     if backend == "mavsdk" and signing is not None:
         raise ValueError("MAVSDK has no MAVLink2 signing: use the pymavlink backend with a signing key")
     reports = [VehicleReport(uav=j.vehicle.uav, label=j.vehicle.label) for j in jobs]
-    links = _open_links(jobs, backend, signing)
-    gate = StartGate(len(jobs)) if start else None
+    own = links is None
+    links = _open_links(jobs, backend, signing) if links is None else links
+    gate = StartGate(len(jobs), start_at) if start else None
     sessions: list[Any] = []
     threads = []
     try:
@@ -284,8 +313,9 @@ def upload_all(jobs: list[UploadJob], *, backend: str = "pymavlink", autopilot: 
                 s.close()
             except Exception:
                 pass
-        for link in links.values():
-            link.close()
+        if own:
+            for link in links.values():
+                link.close()
     if progress is not None:
         ok = sum(r.ok for r in reports)
         progress.done(f"{ok} of {len(reports)} vehicles " + ("started" if start else "verified"))

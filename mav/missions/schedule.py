@@ -19,8 +19,11 @@ Rules (`recover_schedule`):
   duration is
   length / ground speed, the ground speed being the last DO_CHANGE_SPEED with param1 = 1 and
   param2 > 0 before the leg's end (param2 = -1 means "no change"). When a mission carries only
-  airspeed items (param1 = 0), their speed is used as the ground speed, i.e. calm air is assumed,
-  and `Schedule.timing` is "airspeed". The airspeed last commanded is reported on each waypoint.
+  airspeed items (param1 = 0), their speed is read as equivalent airspeed (what ArduPlane flies,
+  and what missions built for an airspeed band carry), converted to true airspeed at the leg's
+  mean altitude (ISA, `rendezvous.mav.missions.airspeed.tas_from_eas`) and used as the ground
+  speed, i.e. calm air is assumed, and `Schedule.timing` is "airspeed". The airspeed last
+  commanded is reported on each waypoint.
 - A loiter is reached when its circle is: the leg to it ends |radius| before its centre; a
   NAV_LOITER_TIME holds param1 seconds before the next leg starts; the path ends with a
   NAV_LOITER_UNLIM or a NAV item without a position (e.g. return to launch).
@@ -44,6 +47,7 @@ from rendezvous.mav.dialect import (
     MAV_CMD_NAV_TAKEOFF,
     RELATIVE_FRAMES,
 )
+from rendezvous.mav.missions.airspeed import tas_from_eas
 from rendezvous.mav.missions.geodesy import geodetic_to_local, home_of, horizontal_distances
 from rendezvous.mav.missions.items import (
     CMD_DO_CHANGE_SPEED,
@@ -202,8 +206,10 @@ def recover_schedule(items: Iterable[MissionItem], home: Any = None) -> Schedule
             radius = float(it.param2 if it.command == CMD_NAV_LOITER_TO_ALT else it.param3)
         speed = 0.0
         if prev is not None:
-            speed = ground if ground is not None else (air or 0.0)
-            if ground is None:
+            if ground is not None:
+                speed = ground
+            else:
+                speed = float(tas_from_eas(air, 0.5 * (prev[2] + pos[2]))) if air else 0.0
                 used_air = True
             if not speed > 0:
                 raise ScheduleError("mission", f"item {it.seq}", "no speed is set for the leg "

@@ -3,8 +3,10 @@
     rendezvous sitl SCENARIO.toml [--base-port 14560] [--speed 1] [--vehicles FILE]
                     [--hold] [--duration S] [--wind N E] [--turbulence S]
                     [--autopilot ardupilot|px4|generic] [--log FILE.csv]
-                    [--backend jsbsim|px4] [--px4 PATH]
+                    [--backend jsbsim|arduplane|px4] [--px4 PATH]
                     [--gcs udp:HOST:PORT ...]
+    rendezvous sitl SCENARIO.toml --backend arduplane [--arduplane PATH] [--speed X] [--vehicles FILE]
+                    (real ArduPlane SITL aircraft: `rendezvous.cli.sitl_arduplane`)
 
 Starts the fleet (one JSBSim aircraft per UAV, trimmed at its initial state, each behind its own
 MAVLink endpoint: vehicle k on UDP 127.0.0.1:(base port + k - 1), system id = UAV id), prints
@@ -51,8 +53,12 @@ def register(sub: Any, bench: Any) -> None:
                    help="what the vehicles announce (default ardupilot: ArduPlane modes)")
     p.add_argument("--log", type=Path, default=None, metavar="FILE.csv",
                    help="write the flight log (flight.csv columns) and a picture (FILE.png) when it stops")
-    p.add_argument("--backend", choices=("jsbsim", "px4"), default="jsbsim",
-                   help="jsbsim: our JSBSim aircraft (default); px4: one PX4 SITL (SIH airplane) per UAV")
+    p.add_argument("--backend", choices=("jsbsim", "arduplane", "px4"), default="jsbsim",
+                   help="jsbsim: our JSBSim aircraft (default); arduplane: real ArduPlane SITL aircraft, "
+                        "each holding in a loiter at its start (--speed is their speed-up); px4: one PX4 "
+                        "SITL (SIH airplane) per UAV")
+    p.add_argument("--arduplane", type=Path, default=None, metavar="PATH",
+                   help="the ArduPlane SITL binary (default: $RENDEZVOUS_ARDUPLANE)")
     p.add_argument("--px4", default=None, metavar="PATH",
                    help="with --backend px4: a PX4 px4_sitl_default build folder or a .tgz of it "
                         "(default: $RENDEZVOUS_PX4)")
@@ -68,9 +74,30 @@ def register(sub: Any, bench: Any) -> None:
     b.add_argument("--out", type=Path, default=None, metavar="DIR", help="also write DIR/bench_sitl.json")
     b.set_defaults(func=cmd_bench_sitl)
 
+    a = bench.add_parser("arduplane", help="ArduPlane SITL aircraft through fly --live, supervisor off "
+                                           "and on, calm and in an unknown wind")
+    a.add_argument("--scenario", type=Path, default=None, metavar="SCENARIO.toml",
+                   help="default: configs/paper-v-arduplane.toml")
+    a.add_argument("--arduplane", type=Path, default=None, metavar="PATH",
+                   help="default: $RENDEZVOUS_ARDUPLANE")
+    a.add_argument("--uavs", type=int, default=None, metavar="N", help="only the first N UAVs")
+    a.add_argument("--wind", type=float, nargs=2, action="append", default=None, metavar=("N", "E"),
+                   help="wind cases (repeatable; default 0 0 and 5 0)")
+    a.add_argument("--speed", type=nonnegative, default=4.0, metavar="X",
+                   help="ArduPlane speed-up (default 4)")
+    a.add_argument("--lead", type=nonnegative, default=150.0, metavar="S",
+                   help="seconds of vehicle time from reading the states to the start (default 150)")
+    a.add_argument("--out", type=Path, default=Path("out/bench-arduplane"), metavar="DIR")
+    a.set_defaults(func=cmd_bench_arduplane)
+
 
 def cmd_sitl(args: argparse.Namespace) -> int:
     import time
+
+    if args.backend == "arduplane":
+        from rendezvous.cli.sitl_arduplane import cmd_sitl_arduplane
+
+        return cmd_sitl_arduplane(args)
 
     from rendezvous.infra.errors import InputError
     from rendezvous.infra.progress import Progress
@@ -159,6 +186,12 @@ def gcs_output(text: str) -> tuple[str, int]:
     except LinkError:
         raise InputError(None, "--gcs", f"{text!r}: {form}") from None
     return link.host, link.port
+
+
+def cmd_bench_arduplane(args: argparse.Namespace) -> int:
+    from rendezvous.bench.arduplane import run
+
+    return run(args.scenario, args.arduplane, args.uavs, args.wind, args.speed, args.lead, args.out)
 
 
 def cmd_bench_sitl(args: argparse.Namespace) -> int:

@@ -202,7 +202,7 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
                    plan: Plan | None = None) -> ReplanFlight:
     """Plan, fly in-process with the replanning loop, report into `out` (see the module docstring)."""
     from rendezvous.infra.output import write_json
-    from rendezvous.mav.gcs.telemetry import TelemetryTap
+    from rendezvous.mav.gcs.telemetry_tap import TelemetryTap
     from rendezvous.mav.gcs.wind import FleetWindEstimator
     from rendezvous.mav.missions.build import build_missions
     from rendezvous.planner.hierarchy import plan as make_plan

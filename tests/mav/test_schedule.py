@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
+from rendezvous.mav.missions.airspeed import AirspeedBand, tas_from_eas
 from rendezvous.mav.missions.build import MissionOptions, timed_mission
 from rendezvous.mav.missions.fit import hermite, node_velocities, polyline_errors
 from rendezvous.mav.missions.geodesy import deg_to_e7, horizontal_distances, local_to_geodetic
@@ -137,19 +138,36 @@ def test_ardupilot_home_item_is_skipped(plan):
     assert recover_schedule(fence + list(reversed(tm.items)), HOME) == ref
 
 
-def test_airspeed_only_mission_assumes_calm_air(plan):
+def test_airspeed_only_mission_reads_equivalent_airspeed_in_calm_air(plan):
     tm = timed_mission(plan, 4, MissionOptions(autopilot="px4"))
     only_air = [it for it in tm.items if not (it.command == CMD_DO_CHANGE_SPEED and it.param1 == 1.0)]
     sched = recover_schedule(only_air, HOME)
     assert sched.timing == "airspeed"
     wps = [it for it in only_air if it.command < 100]
-    air = [it.param2 for it in only_air if it.command == CMD_DO_CHANGE_SPEED]
+    air = np.array([it.param2 for it in only_air if it.command == CMD_DO_CHANGE_SPEED])
     la = np.array([w.x for w in wps[:-1]]) / 1e7
     lo = np.array([w.y for w in wps[:-1]]) / 1e7
     al = np.array([w.z for w in wps[:-1]]) + HOME[2]
-    expected = np.concatenate([[0.0], np.cumsum(horizontal_distances(la, lo, al) / np.array(air))])
+    tas = tas_from_eas(air[: len(al) - 1], 0.5 * (al[:-1] + al[1:]))
+    assert np.all(tas > air[: len(al) - 1])  # thinner air at 1 km: true airspeed above equivalent
+    expected = np.concatenate([[0.0], np.cumsum(horizontal_distances(la, lo, al) / tas)])
     assert np.allclose(sched.times[:-1], expected, atol=1e-9)
-    assert [w.groundspeed for w in sched.waypoints[1:-1]] == air
+
+
+def test_a_mission_for_an_airspeed_band_keeps_its_schedule():
+    """No ground-speed items (what a real ArduPlane gets): the EAS items read back as the plan's
+    true airspeeds give the planned waypoint times in calm air (a flown plan, not a guess)."""
+    from rendezvous.planner.hierarchy import plan as make_plan
+
+    planned_plan = make_plan(load_scenario(CONFIGS / "paper-v-j3cub.toml").first(3))
+    band = AirspeedBand(15.0, 45.0)
+    tm = timed_mission(planned_plan, 2, MissionOptions(autopilot="ardupilot", airspeed_band=band))
+    assert not any(it.command == CMD_DO_CHANGE_SPEED and it.param1 == 1.0 for it in tm.items)
+    sched = recover_schedule(tm.items, HOME)
+    planned = {w.seq: w.t for w in tm.planned}
+    got = {w.seq: w.t for w in sched.waypoints if w.seq in planned}
+    assert len(got) >= len(planned) - 1
+    assert max(abs(got[s] - planned[s]) for s in got) < 0.3  # chords of the curved path
 
 
 def test_hand_built_mission_with_loiter_hold_and_reference():

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from rendezvous.mav.gcs.telemetry import TelemetryTap
+from rendezvous.mav.gcs.telemetry_tap import TelemetryTap
 from rendezvous.mav.gcs.wind import FleetWindEstimator, WindOptions
 from rendezvous.mav.links import mavlink_module
 from rendezvous.mav.missions.build import build_missions
