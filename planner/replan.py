@@ -37,6 +37,7 @@ from rendezvous.planner.assignment import Assignment, cost_matrix, solve_hungari
 from rendezvous.planner.dynamics import integrate_foh
 from rendezvous.planner.fine_check import fine_check, repair_margins
 from rendezvous.planner.lowlevel import FORMATION_TOLERANCE, LowLevelOptions, plan_for_assignment
+from rendezvous.planner.plan_info import PlanInfo
 from rendezvous.planner.plan_io import Plan, Trajectory
 from rendezvous.planner.scenario import UAV, Scenario
 from rendezvous.planner.scp import ScpOptions, solve_scp, violation_summary
@@ -208,7 +209,7 @@ def remaining_scenario(scenario: Scenario, t_start: float, intervals: int,
 
 
 def _course_turns(plan: Plan, scenario: Scenario) -> np.ndarray:
-    turns = plan.extra.get("course_turns")
+    turns = plan.info.course_turns
     if turns is not None and len(turns) == scenario.n:
         return np.asarray(turns, dtype=float)
     end = np.array([tr.states[-1, 4] for tr in plan.trajectories])
@@ -222,19 +223,20 @@ def _solve(sub: Scenario, points: tuple[int, ...], nominal: Nominal, turns: np.n
     scp = ScpOptions(two_phase=False, trust0=o.trust0, phase2_trust_scale=1.0, eps=o.eps,
                      max_iterations=o.max_iterations, solver=o.solver)
     backend = make_backend(o.solver)
-    res = solve_scp(tr, nominal, scp, backend=backend)
+    res = solve_scp(tr, nominal, scp, backend=backend, clearance=tr.no_clearance)
     iterations, solver_time = len(res.iterations), res.solve_time
     check = fine_check(sub, points, res.nominal.states, res.nominal.controls, o.fine_dt)
     messages: list[str] = []
     repairs = 0
     while res.converged and not check.passes(sub, FORMATION_TOLERANCE) and repairs < o.repair_rounds:
-        if not repair_margins(tr, check):
+        margins, changed = repair_margins(tr, check, res.clearance)
+        if not changed:
             break
         repairs += 1
         messages.append(f"repair round {repairs}: " + "; ".join(check.failures(sub)))
         again = solve_scp(tr, res.nominal, replace(scp, phase2_trust_scale=0.2,
                                                    max_iterations=max(6, o.max_iterations // 2)),
-                          backend=backend)
+                          backend=backend, clearance=margins)
         iterations += len(again.iterations)
         solver_time += again.solve_time
         res = again
@@ -244,7 +246,7 @@ def _solve(sub: Scenario, points: tuple[int, ...], nominal: Nominal, turns: np.n
         status = "fine_check_failed"
         messages += check.failures(sub)
     if status != "converged":
-        v = violation_summary(tr, res.nominal)
+        v = violation_summary(tr, res.nominal, clearance=res.clearance)
         fine_ok = (check.formation_error <= o.flyable_formation
                    and check.separation_short <= o.flyable_violation
                    and check.min_clearance >= sub.limits.obstacle_margin - o.flyable_violation)
@@ -306,7 +308,7 @@ def replan(plan: Plan, t_measured: float, states: dict[int, np.ndarray], wind: t
     start = np.array([predicted[i] for i in ids])
     S, _ = rewind_nominal(S_old[:, k0:], t_sub, plan.scenario.wind, wind, s.limits)
     S = blend_ends(S, start, terminal_targets(sub, points, turns), o.blend_start, o.blend_end)
-    formation = np.asarray(plan.extra.get("formation_reference", s.zone.center), dtype=float)
+    formation = np.asarray(plan.info.formation_reference or s.zone.center, dtype=float)
     nominal = Nominal(S, controls_of(S, t_sub, s.limits), formation)
     status, nom, objective, iterations, solver_time, messages = _solve(sub, points, nominal, turns, o)
     changed = False
@@ -328,8 +330,9 @@ def replan(plan: Plan, t_measured: float, states: dict[int, np.ndarray], wind: t
                                              states=nom.states[n].copy(),
                                              controls=nom.controls[n].copy())
                                   for n, i in enumerate(ids)],
-                    extra={"course_turns": turns.tolist(), "formation_reference":
-                           nom.formation.tolist(), "replanned_from_s": t_start})
+                    info=PlanInfo(course_turns=tuple(turns.tolist()),
+                                  formation_reference=tuple(nom.formation.tolist()),
+                                  other={"replanned_from_s": t_start}))
     whole = stitch(plan, sub_plan, k0)
     return ReplanResult(status=status, plan=whole, sub=sub_plan, t_measured=t_measured,
                         t_start=t_start, k_start=k0, wind=wind, objective=objective,
@@ -348,9 +351,8 @@ def stitch(plan: Plan, sub: Plan, k0: int) -> Plan:
         trs.append(Trajectory(id=tr.id, point=new.point, t=tr.t.copy(),
                               states=np.vstack([tr.states[:k0], new.states]),
                               controls=np.vstack([tr.controls[:k0], new.controls])))
-    extra = dict(plan.extra)
-    extra.update({"course_turns": sub.extra.get("course_turns"),
-                  "formation_reference": sub.extra.get("formation_reference"),
-                  "replanned_from_s": sub.extra.get("replanned_from_s")})
+    info = replace(plan.info, course_turns=sub.info.course_turns,
+                   formation_reference=sub.info.formation_reference,
+                   other={**plan.info.other, "replanned_from_s": sub.info.other.get("replanned_from_s")})
     return Plan(scenario=plan.scenario.with_changes(wind=sub.scenario.wind), status=sub.status,
-                objective=plan.objective, trajectories=trs, iterations=[], timing={}, extra=extra)
+                objective=plan.objective, trajectories=trs, iterations=[], timing={}, info=info)

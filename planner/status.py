@@ -10,7 +10,9 @@ SCP's statuses, and
 - "fine_check_failed": the SCP converged but the re-integrated plan breaks a constraint between
   the nodes after every repair round;
 - "initial-guess": the initial guess packaged as a plan (`guess_plan`), not a rendezvous plan;
-- "synthetic": a generated test plan, not a rendezvous plan.
+- "synthetic": a generated test plan, not a rendezvous plan;
+- "flyable": an in-flight replan (`rendezvous.planner.replan`) that meets every constraint within
+  the replanning tolerances without passing the planner's convergence test.
 Both compare equal to their strings (`enum.StrEnum`), and their repr is the string's, so that
 messages quoting a status read as before.
 """
@@ -40,6 +42,7 @@ class PlanStatus(_JsonStatus):
     FINE_CHECK_FAILED = "fine_check_failed"
     INITIAL_GUESS = "initial-guess"
     SYNTHETIC = "synthetic"
+    FLYABLE = "flyable"
 
     @classmethod
     def of(cls, status: ScpStatus) -> PlanStatus:

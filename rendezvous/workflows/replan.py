@@ -168,7 +168,7 @@ def mixed_plan(old: Plan, new: Plan, keep: list[int]) -> Plan:
         return new
     trs = [old.trajectory(tr.id) if tr.id in keep else tr for tr in new.trajectories]
     return Plan(scenario=new.scenario, status=new.status, objective=new.objective, trajectories=trs,
-                iterations=new.iterations, timing=new.timing, extra=dict(new.extra))
+                iterations=new.iterations, timing=new.timing, info=new.info)
 
 
 def _shifted(plan: Plan, t_start: float, like: Plan) -> Plan:
