@@ -466,6 +466,10 @@ def scenario_from_dict(data: Any, source: str | Path | None = None) -> Scenario:
     sim = r.section("sim", _sim, SimConfig())
     verify = r.section("verify", _verify, VerifyConfig())
     wind = r.section("wind", _wind, (0.0, 0.0))
+    if r.has("campaign"):  # Monte Carlo dispersions, validated here and read by `rendezvous campaign`
+        from rendezvous.planner.dispersions import load_dispersions
+
+        load_dispersions(r.table_reader("campaign").table, source)
     r.finish()
 
     n = len(uavs)

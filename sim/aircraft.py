@@ -125,9 +125,10 @@ class Aircraft:
     """A JSBSim aircraft with cached property nodes for the per-step reads and writes."""
 
     def __init__(self, airframe: str = "J3Cub", dt: float = 0.02,
-                 source: str | Path | None = None) -> None:
+                 source: str | Path | None = None, aircraft_path: str | Path | None = None) -> None:
+        """`aircraft_path`: load `airframe` from this aircraft directory instead of resolving it."""
         jsbsim = _jsbsim()
-        path = resolve_airframe(airframe, source)
+        path = Path(aircraft_path) if aircraft_path is not None else resolve_airframe(airframe, source)
         self.airframe = airframe
         self.dt = float(dt)
         self.fdm = jsbsim.FGFDMExec(None)

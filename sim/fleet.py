@@ -71,6 +71,9 @@ class FleetOptions:
     # `finish_reached` has been reported reached (MISSION_ITEM_REACHED), run() returns "finished".
     finish_after: float | None = None
     finish_reached: tuple[tuple[int, int], ...] = ()
+    # Called with (scenario index, Aircraft) after loading, before trim (airframe variations);
+    # may return another Aircraft to fly instead.
+    prepare: Callable[[int, Aircraft], Aircraft | None] | None = None
 
 
 def speed_grid(scenario: Scenario) -> tuple[float, ...]:
@@ -86,7 +89,8 @@ def autopilot_config(scenario: Scenario) -> AutopilotConfig:
 
 
 def build_vehicle(scenario: Scenario, index: int, wind: tuple[float, float] | None = None,
-                  turbulence: float | None = None) -> SitlVehicle:
+                  turbulence: float | None = None,
+                  prepare: Callable[[int, Aircraft], Aircraft | None] | None = None) -> SitlVehicle:
     """The SITL vehicle of the scenario's UAV `index` (0-based), trimmed at its initial state."""
     import jsbsim
 
@@ -96,6 +100,8 @@ def build_vehicle(scenario: Scenario, index: int, wind: tuple[float, float] | No
     home = (scenario.origin.lat, scenario.origin.lon, scenario.origin.alt)
     frame = LocalFrame(*home)
     ac = Aircraft(sim.airframe, dt, source=scenario.source)
+    if prepare is not None:
+        ac = prepare(index, ac) or ac
     lat, lon, alt = frame.to_geodetic(*uav.position)
     w = scenario.flight_wind if wind is None else wind
     try:
@@ -125,7 +131,8 @@ class Fleet:
         if o.autopilot not in AUTOPILOT_TYPES:
             raise ValueError(f"autopilot must be one of {tuple(AUTOPILOT_TYPES)}, got {o.autopilot!r}")
         self.dt = 1.0 / scenario.sim.rate
-        self.vehicles = [build_vehicle(scenario, i, o.wind, o.turbulence) for i in range(scenario.n)]
+        self.vehicles = [build_vehicle(scenario, i, o.wind, o.turbulence, o.prepare)
+                         for i in range(scenario.n)]
         rates = o.rates if o.rates is not None else (FAST_RATES if o.speed is None else None)
         try:
             if o.mavlink:

@@ -17,7 +17,7 @@ from rendezvous.infra.errors import InputError
 
 # Modules that register verbs: each has register(subparsers, bench_subparsers).
 VERB_MODULES = tuple(f"rendezvous.cli.{name}" for name in
-                     ("plan", "export", "upload", "sitl", "fly", "envelope"))
+                     ("plan", "export", "upload", "sitl", "fly", "envelope", "campaign"))
 
 
 class _Parser(argparse.ArgumentParser):
