@@ -131,12 +131,29 @@ def fly_run(spec: CampaignSpec, i: int, fly_out: Path | None = None) -> RunOutco
 def _fly_mavlink(spec: CampaignSpec, dr: Draw, plan: Plan, planned_for: Scenario, flown: Scenario,
                  wall: dict[str, float], t_start: float, fly_out: Path | None) -> RunOutcome:
     """The whole loop of `rendezvous fly`: missions exported, uploaded over MAVLink, SITL, report."""
+    from rendezvous.testing.relay import LossyRelay
     from rendezvous.workflows.fly import FlyOptions, fly
 
     scenario = planned_for.with_changes(sim=flown.sim)  # the plan's scenario, flown in the drawn air
-    with tempfile.TemporaryDirectory(prefix="rendezvous-campaign-") as tmp:
-        out = fly_out if fly_out is not None else Path(tmp) / "fly"
-        res = fly(scenario, out, plan, options=FlyOptions(quiet=True, plan_picture=fly_out is not None))
+    relays: list[LossyRelay] = []
+    loss = spec.dispersions.link_loss
+
+    def connect(uav: int, connection: str) -> str:
+        """The upload goes through a relay that drops `loss` of the datagrams each way."""
+        host, port = connection.rsplit(":", 2)[-2:]
+        relay = LossyRelay((host, int(port)), loss=loss, seed=dr.link_seed + uav, max_seconds=600.0).start()
+        relays.append(relay)
+        return relay.connection
+
+    options = FlyOptions(quiet=True, plan_picture=fly_out is not None,
+                         connect=connect if loss > 0 else None)
+    try:
+        with tempfile.TemporaryDirectory(prefix="rendezvous-campaign-") as tmp:
+            out = fly_out if fly_out is not None else Path(tmp) / "fly"
+            res = fly(scenario, out, plan, options=options)
+    finally:
+        for r in relays:
+            r.stop()
     for k, v in res.wall.items():
         wall.setdefault(k, v)
     wall["total_s"] = time.perf_counter() - t_start
@@ -145,7 +162,9 @@ def _fly_mavlink(spec: CampaignSpec, dr: Draw, plan: Plan, planned_for: Scenario
 
 def _figures(report: dict[str, Any]) -> dict[str, Any]:
     track = [v["max"] for v in report["tracking_error_m"].values()]
+    attempts = report.get("flight", {}).get("upload_attempts")
     row: dict[str, Any] = {
+        "upload_attempts": sum(attempts.values()) if attempts else "",
         "arrival_spread_s": report["arrival_spread_s"],
         "formation_error_max_m": report["formation_error_m"]["max"],
         "formation_error_rms_m": report["formation_error_m"]["rms"],

@@ -59,6 +59,8 @@ class FlyOptions:
     quiet: bool = False  # no progress on stderr
     max_wall: float = 600.0  # s: the fleet process never outlives this
     plan_picture: bool = True  # also write plan.png
+    # (uav, connection) -> the connection the upload client uses instead (campaigns: a lossy relay)
+    connect: Any = None
 
 
 @dataclass
@@ -288,6 +290,8 @@ def _fly_fleet(scenario: Scenario, missions: dict[int, Any], o: FlyOptions, wall
                 f"at t = 0 ({wall['fleet_start_s']:.1f} s to load and trim)")
 
         t0 = time.perf_counter()
+        if o.connect is not None:
+            connections = [(u, o.connect(u, c), s) for u, c, s in connections]
         jobs = [UploadJob(Vehicle(uav=u, connection=c, link=parse_link(c), system_id=s),
                           lambda autopilot, u=u: Missions(missions[u].items))
                 for u, c, s in connections]

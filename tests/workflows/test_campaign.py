@@ -162,3 +162,20 @@ def test_wilson_interval_and_tail_figures():
     assert f["worst"] == 100 and f["p95"] == pytest.approx(95.05) and f["p50"] == pytest.approx(50.5)
     g = tail_figures(list(range(1, 101)), "min")
     assert g["worst"] == 1 and g["p95"] == pytest.approx(5.95)
+
+
+@pytest.mark.slow
+def test_mavlink_campaign_uploads_through_a_lossy_link_and_replays_identically(tmp_path, run_cli):
+    d = tmp_path / "mav.toml"
+    d.write_text("[campaign]\nseed = 3\n[campaign.initial]\nposition = 10.0\n"
+                 "[campaign.wind]\nspeed = [0.0, 2.0]\n[campaign.link]\nloss = 0.2\n")
+    out = tmp_path / "mav"
+    code, stdout, stderr = run_cli("campaign", PAIR, "--dispersions", d, "--mavlink", "--runs", "2",
+                                   "--workers", "1", "--out", out, "--keep-worst", "1", "--quiet")
+    s = json.loads((out / "summary.json").read_text())
+    rows = table(out)
+    assert all(r["status"] == "flown" for r in rows), rows
+    assert all(int(r["upload_attempts"]) >= 2 for r in rows)  # one mission per UAV, verified
+    assert s["replay_mismatches"] == [] and code == (0 if s["passed"] == 2 else 1)
+    folder = out / s["worst_runs"][0]["folder"]
+    assert (folder / "missions" / "uav1.plan").is_file() and (folder / "flight.png").is_file()
