@@ -1,7 +1,8 @@
 """Per-aircraft variations of a dispersed flight: airframe (mass, engine power, drag) and sensor noise.
 
-- Mass: the airframe's point masses (the pilot of the J3Cub) change so that the total weight
-  changes by the drawn share; engine power: the piston engine's volumetric efficiency (power is
+- Mass: the airframe's point masses (the pilot of the J3Cub) change so that its weight without
+  fuel (empty weight and payload, what JSBSim reports before the initial conditions load the
+  fuel) changes by the drawn share; engine power: the piston engine's volumetric efficiency (power is
   proportional to it at a given manifold pressure); drag: a variant of the JSBSim model whose
   DRAG axis has one more term, the drawn share of the sum of its other terms. The variant is
   written once per drag factor into a per-user cache folder beside the temporary files, with
@@ -70,7 +71,8 @@ def drag_variant(airframe: str, factor: float) -> Path:
 
 
 def vary_airframe(ac: Aircraft, mass: float, power: float) -> None:
-    """Weight times (1 + mass) through the point masses; engine power times (1 + power)."""
+    """Weight without fuel times (1 + mass) through the point masses (call before trim); engine
+    power times (1 + power)."""
     f = ac.fdm
     pm = f.get_property_manager()
     if mass:

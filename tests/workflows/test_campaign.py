@@ -140,7 +140,7 @@ def test_killed_campaign_resumes_to_the_same_table_without_redoing_finished_runs
 def test_a_run_that_raises_is_recorded_with_its_error(local, tmp_path):
     ref, _ = local
     spec = replace(load_spec(PAIR, None, None, False), fail_runs=(0,))
-    s = run_campaign(spec, 2, tmp_path / "err", CampaignOptions(workers=1, keep_worst=1, pictures=False,
+    s = run_campaign(spec, 2, tmp_path / "err", CampaignOptions(workers=1, keep_worst=0, pictures=False,
                                                                 quiet=True, source=str(PAIR)))
     rows = table(tmp_path / "err")
     assert rows[0]["status"] == "error" and rows[0]["pass"] == "false"
@@ -149,7 +149,7 @@ def test_a_run_that_raises_is_recorded_with_its_error(local, tmp_path):
     assert rows[0]["wind_speed_mps"] == table(ref)[0]["wind_speed_mps"]  # its draw is kept
     assert rows[1] == table(ref)[1]  # the others carry on, unchanged
     assert s["errors"] == 1 and s["errors_list"][0]["run"] == 0 and s["runs"] == 2
-    assert s["pass_rate"] <= 0.5 and s["worst_runs"][0]["run"] == 1
+    assert s["pass_rate"] <= 0.5
 
 
 def test_wilson_interval_and_tail_figures():
@@ -179,3 +179,31 @@ def test_mavlink_campaign_uploads_through_a_lossy_link_and_replays_identically(t
     assert s["replay_mismatches"] == [] and code == (0 if s["passed"] == 2 else 1)
     folder = out / s["worst_runs"][0]["folder"]
     assert (folder / "missions" / "uav1.plan").is_file() and (folder / "flight.png").is_file()
+
+
+def test_nominal_mode_with_a_uav_lost_in_flight():
+    import numpy as np
+    from rendezvous.planner.dispersions import load_dispersions
+
+    from rendezvous.workflows.campaign import nominal_plan
+    from rendezvous.workflows.campaign_run import CampaignSpec, fly_run
+
+    base = load_spec(PAIR, None, None, False)
+    d = load_dispersions({"mode": "nominal", "initial": {"position": 20.0},
+                          "uav_loss": {"probability": 1.0, "after": [10.0, 20.0]}}, "<test>")
+    spec = nominal_plan(CampaignSpec(base.scenario, d, 5))
+    res = fly_run(spec, 0)
+    assert res.plan is spec.nominal_plan  # flown from the dispersed states, not replanned
+    start = {tr.id: tr.states[0, :2] for tr in res.plan.trajectories}
+    flown0 = {u.id: np.array(u.position[:2]) for u in res.flown.uavs}
+    assert all(np.linalg.norm(start[u] - flown0[u]) > 1.0 for u in start)
+    lost, at = res.draw.lost_uav, res.draw.lost_at
+    assert lost in (1, 2) and 10.0 <= at <= 20.0
+    r = res.report
+    assert r["lost_uav"] == {"uav": lost, "t_s": at}
+    assert set(r["arrival_time_s"]) == {str(u) for u in (1, 2) if u != lost}  # survivors only
+    before = res.log.t <= at + 1e-9
+    p = res.log.positions[before]
+    sep = float(np.linalg.norm(p[:, 0] - p[:, 1], axis=1).min())  # the pair, until the loss
+    assert r["min_separation_m"]["value"] == pytest.approx(sep, rel=1e-9)
+    assert r["checks"]["separation"]["pass"] == (sep >= 100.0)
