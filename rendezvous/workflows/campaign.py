@@ -190,9 +190,16 @@ def _ray(spec: CampaignSpec, todo: list[int], workers: int, address: str | None
         kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
                                   "logging_level": "ERROR", "configure_logging": False}
         if address:
-            ray.init(address=address, **kwargs)
+            kwargs["address"] = address
         else:
-            ray.init(num_cpus=workers, **kwargs)
+            kwargs["num_cpus"] = workers
+        try:
+            ray.init(**kwargs)
+        except Exception as exc:  # Ray gives its raylet 30 s to start: a busy machine may need more
+            if "timed out during startup" not in str(exc):
+                raise
+            ray.shutdown()
+            ray.init(**kwargs)
     try:
         window = 2 * max(workers, int(ray.cluster_resources().get("CPU", workers)))
         task = ray.remote(num_cpus=1, max_retries=0)(_ray_run)

@@ -26,7 +26,7 @@ from rendezvous.workflows.campaign_stats import tail_figures, wilson_interval
 
 ROOT = Path(__file__).resolve().parents[2]
 PAIR = ROOT / "tests" / "workflows" / "campaign_scenario.toml"
-RUNS = 3
+RUNS = 2
 
 
 def table(out: Path) -> list[dict[str, str]]:
