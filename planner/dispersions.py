@@ -47,7 +47,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from rendezvous.planner.scenario import UAV, Scenario, SimConfig
+from rendezvous.planner.scenario import UAV, Scenario
 
 from rendezvous.infra.tomlreader import TableReader
 
@@ -272,8 +272,7 @@ class UavDraw:
     mass: float  # relative change (0.05 = +5 %)
     power: float
     drag: float
-    noise_seed: int
-    turbulence_seed: int
+    noise_seed: int  # its sensor errors
 
 
 @dataclass(frozen=True)
@@ -288,7 +287,8 @@ class Draw:
     turbulence: float
     lost_uav: int | None  # UAV id lost during the flight, or None
     lost_at: float | None  # s after the start
-    link_seed: int
+    sim_seed: int  # [sim] seed of the flight: JSBSim's turbulence of every aircraft
+    link_seed: int  # the upload relays' losses
     uavs: tuple[UavDraw, ...]
 
     @property
@@ -331,7 +331,7 @@ def draw(d: Dispersions, scenario: Scenario, seed: int, i: int) -> Draw:
     z = rng.standard_normal((scenario.n, 5))  # dx, dy, dh, dspeed, dcourse
     a = rng.standard_normal((scenario.n, 3))  # mass, power, drag
     u01 = rng.random(6)
-    seeds = rng.integers(0, 2**31 - 1, size=2 * scenario.n + 1)
+    seeds = rng.integers(0, 2**31 - 1, size=scenario.n + 2)
     w = d.wind
     wrng = np.random.default_rng([int(seed), int(i), 1])
     speed = max(0.0, _sample(wrng, w.speed, w.speed_distribution))
@@ -348,11 +348,12 @@ def draw(d: Dispersions, scenario: Scenario, seed: int, i: int) -> Draw:
                          dcourse=e.course * float(z[k, 4]),
                          mass=af.mass / 100 * float(a[k, 0]), power=af.power / 100 * float(a[k, 1]),
                          drag=af.drag / 100 * float(a[k, 2]),
-                         noise_seed=int(seeds[2 * k]), turbulence_seed=int(seeds[2 * k + 1]))
+                         noise_seed=int(seeds[k]))
                  for k, u in enumerate(scenario.uavs))
     return Draw(run=int(i), seed=int(seed), wind_speed=speed, wind_from=direction,
                 wind_known=bool(float(u01[4]) < w.known_fraction), turbulence=turbulence,
-                lost_uav=lost_uav, lost_at=lost_at, link_seed=int(seeds[-1]), uavs=uavs)
+                lost_uav=lost_uav, lost_at=lost_at, sim_seed=int(seeds[scenario.n]),
+                link_seed=int(seeds[scenario.n + 1]), uavs=uavs)
 
 
 def _clip(v: float, bounds: tuple[float, float]) -> float:
@@ -384,8 +385,7 @@ def dispersed_scenarios(scenario: Scenario, dr: Draw, mode: str) -> tuple[Scenar
     the draw. Planned: in replan mode the dispersed states, with the drawn wind when the run
     knows it (else the scenario's [wind]); in nominal mode the scenario as it is."""
     uavs = dispersed_uavs(scenario, dr)
-    sim = replace(scenario.sim, wind=dr.wind, turbulence=dr.turbulence,
-                  seed=dr.uavs[0].turbulence_seed if dr.uavs else scenario.sim.seed)
+    sim = replace(scenario.sim, wind=dr.wind, turbulence=dr.turbulence, seed=dr.sim_seed)
     flown = scenario.with_changes(uavs=uavs, sim=sim)
     if mode == "nominal":
         return scenario, flown
@@ -393,11 +393,6 @@ def dispersed_scenarios(scenario: Scenario, dr: Draw, mode: str) -> tuple[Scenar
     planned = scenario.with_changes(uavs=uavs, wind=planned_wind,
                                     sim=replace(scenario.sim, wind=dr.wind))
     return planned, flown
-
-
-def flight_sim(sim: SimConfig, dr: Draw) -> SimConfig:
-    """[sim] of the flown scenario (for callers building their own)."""
-    return replace(sim, wind=dr.wind, turbulence=dr.turbulence)
 
 
 def check_engine(d: Dispersions, mavlink: bool) -> None:

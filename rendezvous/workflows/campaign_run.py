@@ -37,6 +37,9 @@ FIGURES = {
 CHECK_NAMES = ("arrival_spread", "formation_error", "separation", "obstacle_clearance",
                "rendezvous_reached")
 STATUSES = ("flown", "not_flown", "error")  # not_flown: the planner did not converge
+# s: the plan's continuous trajectories for the tracking errors, linearly interpolated at the
+# flown times (the chord error at 30 m/s on a 180 m turn is 6 mm): 5x cheaper than the sim rate
+PLANNED_DT = 0.1
 
 
 @dataclass(frozen=True)
@@ -110,7 +113,7 @@ def fly_run(spec: CampaignSpec, i: int, fly_out: Path | None = None) -> RunOutco
     wall["flight_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     log = flight.log
-    planned = planned_track(plan, 1.0 / log.rate)
+    planned = planned_track(plan, PLANNED_DT)
     seqs = {u: m.rendezvous_seq for u, m in missions.items()}
     info = {"airframe": flown.sim.airframe, "wind_mps": list(dr.wind), "turbulence": dr.turbulence,
             "planned_wind_mps": list(plan.scenario.wind), "seed": flown.sim.seed,
@@ -255,7 +258,7 @@ def _write_fly_outputs(res: RunOutcome, out: Path) -> None:
     write_missions(res.plan, res.missions, out / "missions", MISSION_FORMAT)
     res.log.write_csv(out / "flight.csv")
     plot_flight_report(res.plan, res.log, res.report, out / "flight.png",
-                       planned_track(res.plan, 1.0 / res.log.rate))
+                       planned_track(res.plan, PLANNED_DT))
     write_json(out / "report.json", res.report)
 
 
