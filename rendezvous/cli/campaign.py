@@ -85,6 +85,8 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     from rendezvous.infra.errors import InputError
     from rendezvous.workflows.campaign import CampaignError, CampaignOptions, replay, run_campaign
 
+    if args.address and args.engine != "ray":
+        raise InputError(None, "--address", "a Ray cluster address needs --engine ray")
     spec = load_spec(args.scenario, args.dispersions, args.seed, args.mavlink)
     if args.replay is not None:
         out = args.out / "replay" / f"run-{args.replay:06d}"
