@@ -3,7 +3,9 @@
 The reference dispersions (configs/campaigns/wind5-light.toml) on configs/paper-v-j3cub.toml in
 replan mode: the same runs flown by the local engine with each worker count in turn (each in
 its own folder under DIR), then runs per hour, the speed-up of the largest count over one worker,
-and the machine's load average before each (the cores are shared: a busy machine shows in it).
+and the machine's load average before and after each (the cores are shared: a busy machine shows
+in it). Beside the wall-clock figure, the CPU seconds a run takes in its worker (`cpu_run_s`)
+give what the same workers do on free cores (workers x 3600 / CPU s per run).
 Targets: >= 1,000 runs per hour on 2 cores; 2 workers >= 1.8x one. Writes DIR/bench_campaign.json.
 """
 
@@ -33,10 +35,14 @@ def run(runs: int, workers: list[int], out: Path, scenario: Path, dispersions: P
         s = run_campaign(spec, runs, where, CampaignOptions(workers=w, keep_worst=0, pictures=False,
                                                             source=str(scenario)))
         t = s["throughput"]
+        cpu = _mean_cpu(where)
         rows.append({"workers": w, "runs": runs, "wall_s": t["wall_s"], "runs_per_hour": t["runs_per_hour"],
-                     "load_average_before": t["load_average_before"], "pass_rate": s["pass_rate"]})
+                     "cpu_s_per_run": cpu, "runs_per_hour_on_free_cores": w * 3600.0 / cpu if cpu else None,
+                     "load_average_before": t["load_average_before"],
+                     "load_average_after": t["load_average_after"], "pass_rate": s["pass_rate"]})
         print(f"  {w} worker(s): {runs} runs in {t['wall_s']:.1f} s = {t['runs_per_hour']:.0f} runs/h "
-              f"(load average before {t['load_average_before'][0]:.2f})")
+              f"(load average {t['load_average_before'][0]:.2f} before, {t['load_average_after'][0]:.2f} "
+              f"after); {cpu:.2f} CPU s per run = {w * 3600.0 / cpu:.0f} runs/h on {w} free core(s)")
     base = rows[0]["runs_per_hour"]
     best = rows[-1]["runs_per_hour"]
     speedup = best / base if base else None
@@ -48,6 +54,15 @@ def run(runs: int, workers: list[int], out: Path, scenario: Path, dispersions: P
                                              "scenario": str(scenario), "dispersions": str(dispersions)})
     print(f"wrote {out / 'bench_campaign.json'}")
     return 0
+
+
+def _mean_cpu(out: Path) -> float:
+    """Mean CPU seconds of the worker per run (runs.csv `cpu_run_s`)."""
+    import csv
+
+    with open(out / "runs.csv", newline="") as f:
+        vals = [float(r["cpu_run_s"]) for r in csv.DictReader(f) if r.get("cpu_run_s")]
+    return sum(vals) / len(vals) if vals else 0.0
 
 
 def cmd_bench_campaign(args: argparse.Namespace) -> int:

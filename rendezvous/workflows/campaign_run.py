@@ -183,7 +183,7 @@ def _figures(report: dict[str, Any]) -> dict[str, Any]:
 
 def run_one(spec: CampaignSpec, i: int) -> dict[str, Any]:
     """The table row of run i (see the module docstring); never raises for a failed run."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     row: dict[str, Any] = {"run": int(i), "seed": spec.seed, "status": "error", "pass": False,
                            "error": "", "plan_status": "", "failed": ""}
     try:
@@ -204,6 +204,7 @@ def run_one(spec: CampaignSpec, i: int) -> dict[str, Any]:
         row.update(status="error", error=f"{type(exc).__name__}: {exc}",
                    traceback="".join(tb)[-2000:])
     row["wall_run_s"] = time.perf_counter() - t0
+    row["cpu_run_s"] = time.process_time() - c0  # CPU time of the worker: what a free core needs
     row["worker"] = f"{os.uname().nodename}:{os.getpid()}"
     return row
 

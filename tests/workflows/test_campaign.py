@@ -33,7 +33,8 @@ def table(out: Path) -> list[dict[str, str]]:
     """runs.csv without the columns that depend on where and how fast a run went."""
     with open(out / "runs.csv", newline="") as f:
         rows = list(csv.DictReader(f))
-    return [{k: v for k, v in r.items() if not k.startswith("wall_") and k != "worker"} for r in rows]
+    volatile = ("wall_", "cpu_", "worker")
+    return [{k: v for k, v in r.items() if not k.startswith(volatile)} for r in rows]
 
 
 @pytest.fixture(scope="module")
