@@ -77,6 +77,9 @@ class FleetOptions:
     finish_after: float | None = None
     finish_reached: tuple[tuple[int, int], ...] = ()
     gcs: tuple[tuple[str, int], ...] = ()  # ground stations every vehicle streams to (--gcs)
+    # Called with (scenario index, Aircraft) after loading, before trim (airframe variations);
+    # may return another Aircraft to fly instead.
+    prepare: Callable[[int, Aircraft], Aircraft | None] | None = None
 
 
 def speed_grid(scenario: Scenario) -> tuple[float, ...]:
@@ -92,7 +95,8 @@ def autopilot_config(scenario: Scenario) -> AutopilotConfig:
 
 
 def build_vehicle(scenario: Scenario, index: int, wind: tuple[float, float] | None = None,
-                  turbulence: float | None = None) -> SitlVehicle:
+                  turbulence: float | None = None,
+                  prepare: Callable[[int, Aircraft], Aircraft | None] | None = None) -> SitlVehicle:
     """The SITL vehicle of the scenario's UAV `index` (0-based), trimmed at its initial state."""
     import jsbsim
 
@@ -102,6 +106,8 @@ def build_vehicle(scenario: Scenario, index: int, wind: tuple[float, float] | No
     home = (scenario.origin.lat, scenario.origin.lon, scenario.origin.alt)
     frame = LocalFrame(*home)
     ac = Aircraft(sim.airframe, dt, source=scenario.source)
+    if prepare is not None:
+        ac = prepare(index, ac) or ac
     lat, lon, alt = frame.to_geodetic(*uav.position)
     w = scenario.flight_wind if wind is None else wind
     try:
@@ -131,7 +137,8 @@ class Fleet:
         if o.autopilot not in AUTOPILOT_TYPES:
             raise ValueError(f"autopilot must be one of {tuple(AUTOPILOT_TYPES)}, got {o.autopilot!r}")
         self.dt = 1.0 / scenario.sim.rate
-        self.vehicles = [build_vehicle(scenario, i, o.wind, o.turbulence) for i in range(scenario.n)]
+        self.vehicles = [build_vehicle(scenario, i, o.wind, o.turbulence, o.prepare)
+                         for i in range(scenario.n)]
         home_item = o.autopilot == "ardupilot"
         for v in self.vehicles:
             v.home_item = home_item
