@@ -3,7 +3,11 @@
 The cost l_ij is the Dubins length from UAV i's initial pose to rendezvous point j placed at the
 zone centre plus offset j, with the final course, turning radius r_i = V0_i^2 / u2_max. Two
 solvers: `enumerate` (the paper's exhaustive search over all N! assignments, N <= 10) and
-`hungarian` (scipy's linear_sum_assignment, the default). `k_best` ranks further assignments
+`hungarian` (scipy's linear_sum_assignment, the default). The solvers minimize the length plus a
+penalty on every pair whose Dubins path cannot be flown in the rendezvous time even at the top
+planning speed with the wind behind (UNREACHABLE_COST plus 10 per metre too long), so a point
+that cannot be reached in time is assigned only when no assignment avoids it; the reported
+totals stay pure Dubins lengths. `k_best` ranks further assignments
 (Murty's partitioning) for the hierarchical loop when the low level fails for the best one.
 """
 
@@ -23,6 +27,8 @@ from rendezvous.infra.errors import InputError
 
 SOLVERS = ("hungarian", "enumerate")
 ENUMERATE_MAX_N = 10
+UNREACHABLE_COST = 1e6  # m added to a pair whose path is too long for the time
+UNREACHABLE_SLOPE = 10.0  # and this per metre of path too many
 
 
 @dataclass(frozen=True)
@@ -35,6 +41,12 @@ class CostMatrix:
     radii: np.ndarray  # (N,) m
     starts: np.ndarray  # (N, 3) x, y, chi
     goals: np.ndarray  # (N, 3) x, y, chi of the points placed at the zone centre
+    penalty: np.ndarray | None = None  # (N, N) m added for pairs not reachable in time
+
+    @property
+    def costs(self) -> np.ndarray:
+        """What the assignment minimizes: the lengths plus the time penalty."""
+        return self.lengths if self.penalty is None else self.lengths + self.penalty
 
     def path(self, i: int, j: int) -> DubinsPath:
         return DubinsPath(start=tuple(self.starts[i]), goal=tuple(self.goals[j]),  # type: ignore
@@ -76,8 +88,17 @@ def cost_matrix(scenario: Scenario) -> CostMatrix:
     radii = turning_radii(scenario)
     ii, jj = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
     length, word, seg = shortest(starts[ii.ravel()], goals[jj.ravel()], radii[ii.ravel()])
-    return CostMatrix(lengths=length.reshape(n, n), words=word.reshape(n, n),
-                      segments=seg.reshape(n, n, 3), radii=radii, starts=starts, goals=goals)
+    lengths = length.reshape(n, n)
+    return CostMatrix(lengths=lengths, words=word.reshape(n, n),
+                      segments=seg.reshape(n, n, 3), radii=radii, starts=starts, goals=goals,
+                      penalty=time_penalty(scenario, lengths))
+
+
+def time_penalty(scenario: Scenario, lengths: np.ndarray) -> np.ndarray:
+    """(N, N) m: 0 where the path fits the time at the top speed, else a large cost."""
+    reach = scenario.rendezvous_time * (scenario.limits.planning_speed[1] + math.hypot(*scenario.wind))
+    excess = lengths - reach
+    return np.where(excess > 0.0, UNREACHABLE_COST + UNREACHABLE_SLOPE * excess, 0.0)
 
 
 def _all_permutations(m: int) -> np.ndarray:
@@ -130,7 +151,8 @@ def assign(scenario: Scenario, solver: str = "hungarian",
         raise InputError(None, "--solver", f"expected one of {', '.join(SOLVERS)}, got {solver!r}")
     costs = costs if costs is not None else cost_matrix(scenario)
     fn = solve_hungarian if solver == "hungarian" else solve_enumerate
-    points, total = fn(costs.lengths)
+    points, _ = fn(costs.costs)
+    total = float(sum(costs.lengths[i, j] for i, j in enumerate(points)))
     return Assignment(points=points, total_length=total, costs=costs, solver=solver)
 
 
@@ -154,7 +176,7 @@ def _constrained(lengths: np.ndarray, forced: dict[int, int], forbidden: set[tup
 def k_best(scenario: Scenario, k: int, costs: CostMatrix | None = None) -> list[Assignment]:
     """The k assignments of least total length, best first (Murty's algorithm)."""
     costs = costs if costs is not None else cost_matrix(scenario)
-    lengths = costs.lengths
+    lengths = costs.costs
     n = len(lengths)
     first = _constrained(lengths, {}, set())
     assert first is not None
@@ -164,7 +186,8 @@ def k_best(scenario: Scenario, k: int, costs: CostMatrix | None = None) -> list[
     out: list[Assignment] = []
     while heap and len(out) < k:
         total, _, points, forced, forbidden = heapq.heappop(heap)
-        out.append(Assignment(points=points, total_length=total, costs=costs, solver="hungarian",
+        pure = float(sum(costs.lengths[i, j] for i, j in enumerate(points)))
+        out.append(Assignment(points=points, total_length=pure, costs=costs, solver="hungarian",
                               rank=len(out) + 1))
         # partition the remaining solution space of this node around its solution
         forced_now = dict(forced)

@@ -9,16 +9,24 @@ the assigned point placed at the zone centre.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 from rendezvous.planner.assignment import Assignment
+from rendezvous.planner.dubins import DubinsPath, shortest, shortest_path
 from rendezvous.planner.plan_io import Plan, Trajectory
 from rendezvous.planner.scenario import Scenario
 
-GUESSES = ("dubins", "straight")
+GUESSES = ("dubins", "straight", "timed")
+BAND_MARGIN = 0.1  # of the planning speed band kept clear of either limit by the timed cruise
+RAMP_FRACTION = 0.5  # of the weakest tangential acceleration limit the timed ramps use
+MAX_RADIUS_FACTOR = 6.0  # the timed guess stretches a path by radius up to this times r_i
+STRETCH_MARGIN = 0.1  # of the band above the minimum speed that sets the stretched length
+MAX_LOOPS = 0  # loops the timed guess may add at the start (0: measured costlier than the SCP's own)
 
 
 def _finish(scenario: Scenario, i: int, t: np.ndarray, xy: np.ndarray, chi: np.ndarray,
-            h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            h: np.ndarray, speed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """States and controls at the node times from sampled positions, course and altitude.
 
     The nominal speed and flight-path angle blend from the initial to the final state, so the
@@ -27,7 +35,8 @@ def _finish(scenario: Scenario, i: int, t: np.ndarray, xy: np.ndarray, chi: np.n
     uav = scenario.uavs[i]
     fin = scenario.final
     w = t / scenario.rendezvous_time
-    speed = uav.speed + (fin.speed - uav.speed) * w
+    if speed is None:
+        speed = uav.speed + (fin.speed - uav.speed) * w
     ground = np.hypot(*np.gradient(xy, t, axis=0).T)
     gamma = np.arctan2(np.gradient(h, t), np.maximum(ground, 1e-3))
     glo, ghi = scenario.limits.flight_path_angle
@@ -80,12 +89,133 @@ def straight_guess(scenario: Scenario, assignment: Assignment) -> list[Trajector
     return out
 
 
+def _profile(t: np.ndarray, v0: float, vc: float, vf: float, accel: float) -> np.ndarray:
+    """Speed ramping from v0 to vc and from vc to vf at `accel` (faster when time is short)."""
+    tf = float(t[-1])
+    a = max(accel, (abs(vc - v0) + abs(vf - vc)) / tf * 1.0001)
+    t1, t2 = abs(vc - v0) / a, abs(vf - vc) / a
+    v = np.full_like(t, vc)
+    up = t < t1
+    v[up] = v0 + np.sign(vc - v0) * a * t[up]
+    down = t > tf - t2
+    v[down] = vf + np.sign(vc - vf) * a * (tf - t[down])
+    return v
+
+
+def _distance(t: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Cumulative integral of the speed (trapezoids)."""
+    return np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
+
+
+def _cruise_for(length: float, t: np.ndarray, v0: float, vf: float, accel: float,
+                band: tuple[float, float]) -> float:
+    """The cruise speed within `band` whose profile covers `length` (the nearest bound if none)."""
+    lo, hi = band
+    for _ in range(50):
+        mid = 0.5 * (lo + hi)
+        if _distance(t, _profile(t, v0, mid, vf, accel))[-1] < length:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def _with_loops(path: DubinsPath, loops: int) -> DubinsPath:
+    seg = path.segments
+    return replace(path, segments=(seg[0] + 2.0 * np.pi * loops * path.radius, seg[1], seg[2]))
+
+
+def _stretched(start: np.ndarray, goal: np.ndarray, r0: float, r_min: float, need: float,
+               most: float) -> DubinsPath:
+    """A Dubins path from start to goal between `need` and `most` long when there is one: a larger
+    radius first, then whole loops at the start; else the shortest one at least `need` long."""
+    base = shortest_path(start, goal, r0)
+    if base.length >= need:
+        return base
+    radii = r0 * np.geomspace(1.0, MAX_RADIUS_FACTOR, 48)
+    lengths, _, _ = shortest(np.repeat(start[None], len(radii), 0), np.repeat(goal[None], len(radii), 0),
+                             radii)
+    hit = np.nonzero(lengths >= need)[0]
+    if hit.size:
+        lo, hi = radii[max(hit[0] - 1, 0)], radii[hit[0]]
+        for _ in range(30):
+            mid = 0.5 * (lo + hi)
+            if shortest_path(start, goal, mid).length >= need:
+                hi = mid
+            else:
+                lo = mid
+        path = shortest_path(start, goal, hi)
+        if path.length <= most:  # not past a jump to a word with a loop in it
+            return path
+    # whole loops at the start, at the smallest radius that makes up the length
+    fallback: DubinsPath | None = None
+    for loops in range(1, MAX_LOOPS + 1):
+        cand = [_with_loops(shortest_path(start, goal, r), loops)
+                for r in np.linspace(r_min, MAX_RADIUS_FACTOR * r0, 40)]
+        long_enough = [p for p in cand if p.length >= need]
+        fitting = [p for p in long_enough if p.length <= most]
+        if fitting:
+            return min(fitting, key=lambda p: p.length)
+        if long_enough and fallback is None:
+            fallback = min(long_enough, key=lambda p: p.length)
+    return fallback if fallback is not None else base
+
+
+def timed_guess(scenario: Scenario, assignment: Assignment) -> list[Trajectory]:
+    """Time-consistent Dubins guesses (see the module docstring)."""
+    s = scenario
+    k = s.intervals
+    tf = s.rendezvous_time
+    t = np.linspace(0.0, tf, k + 1)
+    tt = np.linspace(0.0, tf, 20 * k + 1)  # finer grid for the distance integral
+    lim = s.limits
+    vlo, vhi = lim.planning_speed
+    m = BAND_MARGIN * (vhi - vlo)
+    band = (vlo + m, vhi - m)
+    accel = min(lim.accel_max[0], -lim.accel_min[0])
+    if lim.energy_rate is not None:  # level flight at a typical point of the table
+        accel = min(accel, float(np.median(lim.energy_rate.maximum)),
+                    float(-np.median(lim.energy_rate.minimum)))
+    accel = RAMP_FRACTION * max(accel, 1e-3)
+    u2max = min(abs(lim.accel_min[1]), abs(lim.accel_max[1]))
+    wind = np.array(s.wind, dtype=float)
+    out = []
+    for i, j in enumerate(assignment.points):
+        u0 = s.uavs[i]
+        goal = assignment.costs.goals[j].copy()
+        goal[:2] -= wind * tf  # the air path ends upwind of the point; the drift brings it there
+        start = np.array([u0.position[0], u0.position[1], u0.course])
+        r0 = float(assignment.costs.radii[i])
+        v0, vf = u0.speed, s.final.speed
+        need = _distance(tt, _profile(tt, v0, vlo + STRETCH_MARGIN * (vhi - vlo), vf, accel))[-1]
+        most = _distance(tt, _profile(tt, v0, band[1], vf, accel))[-1]
+        r_min = max(v0, band[0], vf) ** 2 / max(u2max, 1e-6) * 1.05
+        path = _stretched(start, goal, r0, r_min, need, most)
+        vc = _cruise_for(path.length, tt, v0, vf, accel, (band[0], vhi))
+        v = _profile(tt, v0, vc, vf, accel)
+        dist = _distance(tt, v)
+        dist *= path.length / dist[-1]  # exactly to the goal (a no-op unless the time is short)
+        s_nodes = np.interp(t, tt, dist)
+        pose = path.sample(s_nodes)
+        xy = pose[:, :2] + wind[None, :] * t[:, None]
+        h0 = u0.position[2]
+        h1 = s.final.altitude + s.formation.offsets[j, 2]
+        h = h0 + (h1 - h0) * t / tf
+        speed = np.interp(t, tt, v) * (path.length / _distance(tt, v)[-1])
+        speed[0], speed[-1] = v0, vf
+        states, u = _finish(s, i, t, xy, pose[:, 2], h, speed)
+        out.append(Trajectory(id=u0.id, point=j + 1, t=t, states=states, controls=u))
+    return out
+
+
 def initial_guess(scenario: Scenario, assignment: Assignment, kind: str = "dubins"
                   ) -> list[Trajectory]:
     if kind == "dubins":
         return dubins_guess(scenario, assignment)
     if kind == "straight":
         return straight_guess(scenario, assignment)
+    if kind == "timed":
+        return timed_guess(scenario, assignment)
     raise ValueError(f"unknown initial guess {kind!r}; expected one of {GUESSES}")
 
 

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 from rendezvous.planner.assignment import assign, cost_matrix, k_best
+from rendezvous.planner.feasibility import require_feasible
 from rendezvous.planner.lowlevel import LowLevelOptions, LowLevelResult, plan_for_assignment
 from rendezvous.planner.plan_io import Plan, Trajectory
 from rendezvous.planner.scenario import Scenario
@@ -25,6 +26,7 @@ class PlanOptions:
     low: LowLevelOptions = field(default_factory=LowLevelOptions)
     assignment_solver: str = "hungarian"
     max_assignments: int = 3  # assignments tried, best first
+    feasibility: bool = True  # refuse what no trajectory can satisfy before solving (exit 2)
 
 
 def _trajectories(scenario: Scenario, low: LowLevelResult) -> list[Trajectory]:
@@ -51,6 +53,7 @@ def plan(scenario: Scenario, options: PlanOptions | None = None,
          say: Callable[[str], None] | None = None) -> Plan:
     o = options or PlanOptions()
     t0 = time.perf_counter()
+    feasibility = require_feasible(scenario).summary() if o.feasibility else None
     costs = cost_matrix(scenario)
     first = assign(scenario, o.assignment_solver, costs)
     if o.max_assignments > 1:
@@ -100,6 +103,7 @@ def plan(scenario: Scenario, options: PlanOptions | None = None,
         "fine_check": best.check.summary(),
         "violations": best.scp.violations,
         "attempts": attempts,
+        "feasibility": feasibility,
     }
     if best.status != "converged":
         extra["diagnosis"] = diagnose(best)

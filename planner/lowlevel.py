@@ -29,7 +29,7 @@ FORMATION_TOLERANCE = 3.0  # m, the re-integrated formation error a delivered pl
 class LowLevelOptions:
     transcription: TranscriptionOptions = field(default_factory=TranscriptionOptions)
     scp: ScpOptions = field(default_factory=ScpOptions)
-    guess: str = "dubins"
+    guess: str = "timed"  # time-consistent Dubins guesses (rendezvous.planner.guess)
     repair_rounds: int = 4
     repair_trust_scale: float = 0.02  # trust region of a repair round, times L0
     fine_dt: float = 0.05

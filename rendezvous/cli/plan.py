@@ -1,4 +1,5 @@
-"""Planner verbs of the CLI: `assign`, `plan`, and the `bench assign` / `bench plan` targets.
+"""Planner verbs of the CLI: `assign`, `plan`, and the `bench assign` / `bench plan` / `bench suite`
+targets.
 
 Only argparse at import time; the work is imported inside each verb.
 """
@@ -44,6 +45,17 @@ def register(sub: Any, bench: Any) -> None:
     add_plan_options(b)
     b.set_defaults(func=cmd_bench_plan)
 
+    b = bench.add_parser("suite", help="generated scenario families: our planner beside the NLP")
+    b.add_argument("--cases", type=int, default=20, help="number of generated cases")
+    b.add_argument("--seed", type=int, default=0, help="suite seed (same seed, same cases)")
+    b.add_argument("--start", type=int, default=0, help="index of the first case")
+    b.add_argument("--nlp", action="store_true", help="also solve each case with CasADi + IPOPT")
+    b.add_argument("--nlp-time-cap", type=float, default=60.0, metavar="S",
+                   help="IPOPT wall-time cap per case (s)")
+    b.add_argument("--out", type=Path, default=Path("out/bench-suite"), metavar="DIR")
+    add_plan_options(b)
+    b.set_defaults(func=cmd_bench_suite)
+
 
 def add_plan_options(p: argparse.ArgumentParser) -> None:
     """The planner's options, shared by `plan`, `bench plan` and `fly`."""
@@ -54,7 +66,8 @@ def add_plan_options(p: argparse.ArgumentParser) -> None:
                    help="foh: exact with linear controls (default); trapezoid: the paper's Eq. 17")
     p.add_argument("--trust-rule", choices=("paper", "ratio"), default=None,
                    help="trust-region update (default: the planner's tuned setting)")
-    p.add_argument("--guess", choices=("dubins", "straight"), default="dubins")
+    p.add_argument("--guess", choices=("dubins", "straight", "timed"), default=None,
+                   help="initial guess (default: the planner's setting)")
     p.add_argument("--assignment-solver", choices=("hungarian", "enumerate"), default="hungarian")
     p.add_argument("--max-assignments", type=int, default=3,
                    help="assignments tried, best first, before giving up")
@@ -83,7 +96,7 @@ def plan_options_from_args(args: argparse.Namespace) -> Any:
     low = LowLevelOptions(transcription=TranscriptionOptions(
                               objective=args.objective, discretization=args.discretization,
                               zone_polygon=32 if args.solver == "osqp" else 0),
-                          scp=scp, guess=args.guess)
+                          scp=scp, **({"guess": args.guess} if args.guess else {}))
     if args.max_assignments < 1:
         from rendezvous.infra.errors import InputError
 
@@ -142,6 +155,12 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
 def cmd_bench_plan(args: argparse.Namespace) -> int:
     from rendezvous.bench.plan import run
+
+    return run(args)
+
+
+def cmd_bench_suite(args: argparse.Namespace) -> int:
+    from rendezvous.bench.suite import run
 
     return run(args)
 
