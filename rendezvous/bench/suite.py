@@ -170,7 +170,6 @@ def _csv(rows: list[dict[str, Any]]) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from rendezvous.cli.plan import plan_options_from_args
-
     from rendezvous.infra.errors import InputError
 
     if not 1 <= args.cases <= 10000:
@@ -191,6 +190,7 @@ def run(args: argparse.Namespace) -> int:
             row = run_case(case, options, args.nlp_time_cap if args.nlp else None,
                            out / "failures")
             rows.append(row)
+            write_text_atomic(out / "suite.csv", _csv(rows))  # a partial table survives a stop
             progress.update(f"case {index}: {row['status']} in {row['time_s']:.2f} s"
                             + (f", NLP {row['nlp_status']} in {row['nlp_time_s']:.1f} s"
                                if "nlp_status" in row else ""), force=True)
