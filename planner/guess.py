@@ -127,38 +127,40 @@ def _with_loops(path: DubinsPath, loops: int) -> DubinsPath:
 
 def _stretched(start: np.ndarray, goal: np.ndarray, r0: float, r_min: float, need: float,
                most: float) -> DubinsPath:
-    """A Dubins path from start to goal between `need` and `most` long when there is one: a larger
-    radius first, then whole loops at the start; else the shortest one at least `need` long."""
+    """A Dubins path from start to goal between `need` and `most` long when there is one: the
+    smallest larger radius first, then (MAX_LOOPS > 0) whole loops at the start; else the path
+    whose length is nearest that interval."""
     base = shortest_path(start, goal, r0)
     if base.length >= need:
         return base
     radii = r0 * np.geomspace(1.0, MAX_RADIUS_FACTOR, 48)
     lengths, _, _ = shortest(np.repeat(start[None], len(radii), 0), np.repeat(goal[None], len(radii), 0),
                              radii)
-    hit = np.nonzero(lengths >= need)[0]
-    if hit.size:
-        lo, hi = radii[max(hit[0] - 1, 0)], radii[hit[0]]
-        for _ in range(30):
-            mid = 0.5 * (lo + hi)
-            if shortest_path(start, goal, mid).length >= need:
-                hi = mid
-            else:
-                lo = mid
-        path = shortest_path(start, goal, hi)
-        if path.length <= most:  # not past a jump to a word with a loop in it
-            return path
-    # whole loops at the start, at the smallest radius that makes up the length
-    fallback: DubinsPath | None = None
+    fits = np.nonzero((lengths >= need) & (lengths <= most))[0]
+    if fits.size:
+        k = int(fits[0])
+        best = shortest_path(start, goal, float(radii[k]))
+        if k > 0 and lengths[k - 1] < need:  # the smallest radius that makes up the length
+            lo, hi = float(radii[k - 1]), float(radii[k])
+            for _ in range(30):
+                mid = 0.5 * (lo + hi)
+                if shortest_path(start, goal, mid).length >= need:
+                    hi = mid
+                else:
+                    lo = mid
+            cand = shortest_path(start, goal, hi)
+            if need <= cand.length <= most:
+                best = cand
+        return best
+    candidates = [base] + [shortest_path(start, goal, float(r)) for r in radii]
     for loops in range(1, MAX_LOOPS + 1):
-        cand = [_with_loops(shortest_path(start, goal, r), loops)
-                for r in np.linspace(r_min, MAX_RADIUS_FACTOR * r0, 40)]
-        long_enough = [p for p in cand if p.length >= need]
-        fitting = [p for p in long_enough if p.length <= most]
+        looped = [_with_loops(shortest_path(start, goal, r), loops)
+                  for r in np.linspace(r_min, MAX_RADIUS_FACTOR * r0, 40)]
+        fitting = [p for p in looped if need <= p.length <= most]
         if fitting:
             return min(fitting, key=lambda p: p.length)
-        if long_enough and fallback is None:
-            fallback = min(long_enough, key=lambda p: p.length)
-    return fallback if fallback is not None else base
+        candidates += looped
+    return min(candidates, key=lambda p: max(need - p.length, p.length - most, 0.0))
 
 
 def timed_guess(scenario: Scenario, assignment: Assignment) -> list[Trajectory]:
@@ -201,7 +203,8 @@ def timed_guess(scenario: Scenario, assignment: Assignment) -> list[Trajectory]:
         h0 = u0.position[2]
         h1 = s.final.altitude + s.formation.offsets[j, 2]
         h = h0 + (h1 - h0) * t / tf
-        speed = np.interp(t, tt, v) * (path.length / _distance(tt, v)[-1])
+        # the speed that covers the path (outside the band only when no path fits the time)
+        speed = np.clip(np.interp(t, tt, v) * (path.length / _distance(tt, v)[-1]), vlo, vhi)
         speed[0], speed[-1] = v0, vf
         states, u = _finish(s, i, t, xy, pose[:, 2], h, speed)
         out.append(Trajectory(id=u0.id, point=j + 1, t=t, states=states, controls=u))

@@ -106,3 +106,24 @@ def test_cli_refuses_enumerate_above_ten_uavs(tmp_path, run_cli):
     assert not (tmp_path / "out" / "assignment.json").exists()
     code, out, _ = run_cli("assign", path, "--out", tmp_path / "out")
     assert code == 0 and "total Dubins length" in out
+
+
+def test_a_point_that_cannot_be_reached_in_time_is_avoided(configs):
+    from dataclasses import replace
+
+    from rendezvous.planner.assignment import UNREACHABLE_COST, time_penalty
+
+    s = load_scenario(configs / "paper-v.toml")
+    c = cost_matrix(s)
+    assert not np.any(c.penalty)  # 80 s at 40 m/s reaches every point
+    reach = s.rendezvous_time * s.limits.planning_speed[1]
+    # a synthetic pair: the shortest total sends UAV 2 to a point 50 m too far to reach in time
+    lengths = np.array([[100.0, reach - 100.0], [reach - 900.0, reach + 50.0]])
+    small = replace(c, lengths=lengths, penalty=time_penalty(s, lengths))
+    assert small.penalty[1, 1] == pytest.approx(UNREACHABLE_COST + 500.0)
+    two = s.first(2)
+    assert solve_hungarian(lengths)[0] == (0, 1)  # by length alone
+    a = assign(two, "hungarian", small)
+    assert a.points == (1, 0) and a.total_length == pytest.approx(2 * reach - 1000.0)
+    assert assign(two, "enumerate", small).points == (1, 0)
+    assert k_best(two, 2, small)[0].points == (1, 0)

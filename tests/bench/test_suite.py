@@ -1,0 +1,108 @@
+"""The generated suite: reproducible families covering the issue's ranges, the J3Cub limits as in
+its config, the time slack from tight to loose; a few small cases planned end to end (the 20-case
+subset and the NLP column are slow)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import tomllib
+
+import numpy as np
+import pytest
+from rendezvous.planner.assignment import assign
+from rendezvous.planner.scenario import scenario_from_dict
+
+from rendezvous.testing.generate import FAMILIES, J3CUB_LIMITS, suite_case, suite_case_dict
+
+SMALL = (6, 13, 22)  # 3, 3 and 2 UAVs: a few seconds each
+
+
+def test_cases_are_reproducible_and_independent_of_each_other():
+    assert suite_case_dict(17, 3) == suite_case_dict(17, 3)
+    assert suite_case_dict(17, 3) != suite_case_dict(17, 4)
+    assert suite_case_dict(17, 3) != suite_case_dict(18, 3)
+
+
+def test_families_cover_the_ranges():
+    cases = [suite_case(i, 0) for i in range(100)]
+    assert {c.family for c in cases} == set(FAMILIES)
+    ns = [c.scenario.n for c in cases]
+    assert min(ns) == 2 and max(ns) == 20
+    assert {c.tags["shape"] for c in cases} == {"V", "line", "column", "custom"}
+    assert {c.tags["limits"] for c in cases} == {"paper", "j3cub"}
+    assert any(c.tags["wind"] for c in cases) and not all(c.tags["wind"] for c in cases)
+    assert max(len(c.scenario.obstacles) for c in cases) >= 3
+    assert len({c.scenario.final.course for c in cases}) > 50
+    for c in cases:
+        if c.family == "spacing=R":  # neighbours exactly at the separation
+            offs = c.scenario.formation.offsets
+            d = np.linalg.norm(offs[:, None] - offs[None], axis=-1)
+            d[np.diag_indices(len(d))] = np.inf
+            assert d.min() == pytest.approx(c.scenario.separation)
+
+
+def test_j3cub_limits_are_the_configs(configs):
+    data = tomllib.loads((configs / "paper-v-j3cub.toml").read_text())
+    assert data["limits"] == J3CUB_LIMITS
+
+
+def test_time_slack_runs_from_tight_to_loose():
+    for i in range(100):
+        c = suite_case(i, 0)
+        s = c.scenario
+        longest = max(p.length for p in assign(s).paths)
+        vlo, vhi = s.limits.planning_speed
+        tight = longest / (0.9 * vhi - math.hypot(*s.wind))
+        loose = 1.4 * longest / vlo
+        assert s.rendezvous_time == pytest.approx(tight + c.tags["slack"] * (loose - tight), abs=0.2)
+        if c.family == "tight":
+            assert c.tags["slack"] <= 0.1
+        if c.family == "loose":
+            assert c.tags["slack"] >= 0.9
+
+
+def test_generated_cases_reload_from_their_file_form():
+    for i in (0, 9, 19):
+        s = suite_case(i, 0).scenario
+        assert scenario_from_dict(s.to_dict()) == s
+
+
+def test_small_cases_plan_and_the_verb_writes_its_table(run_cli, tmp_path):
+    from rendezvous.bench.suite import run_case
+    from rendezvous.planner.hierarchy import PlanOptions
+
+    for i in SMALL[1:]:
+        row = run_case(suite_case(i, 0), PlanOptions(), None)
+        assert row["status"] == "converged", row["reason"]
+    code, out, err = run_cli("bench", "suite", "--cases", 1, "--start", SMALL[0], "--out", tmp_path)
+    assert code == 0
+    assert "converged" in out and "family" in out
+    rows = list(csv.DictReader((tmp_path / "suite.csv").open()))
+    assert len(rows) == 1 and rows[0]["case"] == str(SMALL[0])
+    record = json.loads((tmp_path / "suite.json").read_text())
+    assert record["summary"]["total"]["cases"] == 1
+    assert "bench suite: case" in err  # progress
+
+
+@pytest.mark.slow
+def test_twenty_case_subset_converges_or_names_the_reason():
+    from rendezvous.bench.suite import run_case
+    from rendezvous.planner.hierarchy import PlanOptions
+
+    rows = [run_case(suite_case(i, 0), PlanOptions(), None) for i in range(20)]
+    for r in rows:
+        assert r["status"] == "converged" or r["reason"]
+    assert sum(r["status"] == "converged" for r in rows) >= 17
+
+
+@pytest.mark.slow
+def test_nlp_column_on_a_small_case():
+    pytest.importorskip("casadi")
+    from rendezvous.bench.suite import run_case
+    from rendezvous.planner.hierarchy import PlanOptions
+
+    row = run_case(suite_case(SMALL[1], 0), PlanOptions(), 60.0)
+    assert row["nlp_feasible"], row["nlp_status"]
+    assert 0.8 < row["ratio"] < 1.1

@@ -1,0 +1,144 @@
+"""Feasibility analysis: every impossible scenario is refused with the key and the numbers (exit 2,
+no output written), the six configs and the generated suite cases are not, and the arrival bound
+is a bound (a rendezvous time just above it is accepted, just below it refused)."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+
+import numpy as np
+import pytest
+from rendezvous.planner.feasibility import (
+    InfeasibleScenario,
+    analyse,
+    lower_bounds,
+    memory_estimate,
+    require_feasible,
+)
+from rendezvous.planner.hierarchy import plan
+from rendezvous.planner.scenario import load_scenario, scenario_from_dict
+
+from rendezvous.infra.errors import InputError
+from rendezvous.testing.generate import suite_case
+
+CONFIG_NAMES = ("paper-v", "paper-line", "paper-column", "paper-v-j3cub", "paper-line-j3cub",
+                "paper-column-j3cub")
+
+
+def paper_v(configs, **changes):  # noqa: ANN001
+    data = tomllib.loads((configs / "paper-v.toml").read_text())
+    for key, value in changes.items():
+        data[key] = value
+    return data
+
+
+def refused(data: dict) -> InfeasibleScenario:
+    s = scenario_from_dict(data, "case.toml")
+    with pytest.raises(InfeasibleScenario) as err:
+        require_feasible(s)
+    assert isinstance(err.value, InputError)  # the CLI's one line and exit 2
+    assert str(err.value).startswith("case.toml: ")
+    return err.value
+
+
+@pytest.mark.parametrize("name", CONFIG_NAMES)
+def test_the_six_configs_are_feasible(configs, name):
+    r = analyse(load_scenario(configs / f"{name}.toml"))
+    assert r.feasible, r.reasons
+    assert r.seconds < 1.0
+    assert np.all(r.lower_bound_s < 80.0) and np.all(r.lower_bound_s > 20.0)
+
+
+def test_generated_suite_cases_are_feasible():
+    for i in range(30):
+        c = suite_case(i, 0)
+        r = analyse(c.scenario)
+        assert r.feasible, (i, r.reasons)
+
+
+def test_rendezvous_time_too_short_names_the_uav_and_the_numbers(configs):
+    s = load_scenario(configs / "paper-v.toml")
+    lb = lower_bounds(s)
+    worst = int(np.argmax(lb))
+    err = refused(paper_v(configs, rendezvous_time=math.floor(lb[worst]) - 1.0))
+    assert err.key == "rendezvous_time"
+    assert f"UAV {s.uavs[worst].id} needs at least {lb[worst]:.1f} s to reach the zone at 40 m/s" \
+        in err.message
+    # just above the bound: accepted
+    ok = scenario_from_dict(paper_v(configs, rendezvous_time=math.ceil(lb[worst]) + 1.0))
+    assert analyse(ok).feasible
+
+
+def test_lower_bound_is_the_distance_to_the_zone_at_the_top_speed(configs):
+    data = paper_v(configs)
+    data["uavs"] = [{"id": 1, "position": [0.0, 2500.0, 500.0], "speed": 40.0, "course": 0.0}]
+    data["formation"] = {"shape": "custom", "offsets": [[0.0, 0.0]]}
+    data["obstacles"] = []
+    s = scenario_from_dict(data)
+    # 4000 m to the zone centre, radius 400: 3600 m at 40 m/s
+    assert lower_bounds(s)[0] == pytest.approx(90.0)
+
+
+def test_zone_inside_an_obstacle(configs):
+    data = paper_v(configs)
+    data["obstacles"] = [{"center": [4000.0, 2500.0], "radius": 700.0}]
+    err = refused(data)
+    assert err.key == "zone" and "obstacles" in err.message
+    # an obstacle covering half of the zone leaves room for the formation
+    data["obstacles"] = [{"center": [4000.0, 2900.0], "radius": 380.0}]
+    assert analyse(scenario_from_dict(data)).feasible
+
+
+def test_coincident_and_too_close_starts(configs):
+    data = paper_v(configs)
+    data["uavs"][1]["position"] = list(data["uavs"][0]["position"])
+    err = refused(data)
+    assert err.key == "uavs[1].position"
+    assert "UAVs 1 and 2 start at the same point; separation is 100 m" in err.message
+    data["uavs"][1]["position"] = [2500.0, 1260.0, 600.0]
+    assert "start 60.0 m apart" in refused(data).message
+
+
+def test_wind_at_the_minimum_airspeed(configs):
+    data = paper_v(configs, wind={"velocity": [16.0, 12.0]})
+    err = refused(data)
+    assert err.key == "wind.velocity" and "20.0 m/s" in err.message and "20 m/s" in err.message
+    data["wind"] = {"velocity": [4.0, 3.0]}
+    assert analyse(scenario_from_dict(data)).feasible
+
+
+def test_zero_separation(configs):
+    err = refused(paper_v(configs, separation=0.0))
+    assert err.key == "separation" and "0 m" in err.message
+
+
+def test_problem_too_large_for_memory(configs):
+    err = refused(paper_v(configs, rendezvous_time=1e7))
+    assert err.key == "rendezvous_time" and "GiB" in err.message
+    # the estimate grows with the intervals; a small memory limit refuses them by name
+    big = scenario_from_dict(paper_v(configs, intervals=2000))
+    assert memory_estimate(big) > 20 * memory_estimate(scenario_from_dict(paper_v(configs)))
+    with pytest.raises(InfeasibleScenario) as e:
+        require_feasible(big, memory_limit=2 ** 28)
+    assert e.value.key == "intervals"
+
+
+def test_plan_refuses_before_solving(configs):
+    s = scenario_from_dict(paper_v(configs, rendezvous_time=30.0), "short.toml")
+    with pytest.raises(InfeasibleScenario):
+        plan(s)
+
+
+def test_plan_verb_exits_2_with_one_line_and_writes_nothing(configs, run_cli, tmp_path):
+    text = (configs / "paper-v.toml").read_text().replace("rendezvous_time = 80.0",
+                                                           "rendezvous_time = 30.0")
+    path = tmp_path / "short.toml"
+    path.write_text(text)
+    out = tmp_path / "out"
+    code, stdout, err = run_cli("plan", path, "--out", out, "--quiet")
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "rendezvous_time: UAV 2 needs at least" in lines[0]
+    assert "rendezvous_time is 30 s" in lines[0] and "Traceback" not in err
+    assert not out.exists()

@@ -1,0 +1,64 @@
+"""Initial guesses: the timed guess is time-consistent (its positions follow its speeds, the speeds
+stay in the band, a path too short for the time is stretched), meets the initial and terminal
+states, and handles the planned wind by planning the path in the air."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from rendezvous.planner.assignment import assign
+from rendezvous.planner.guess import initial_guess
+from rendezvous.planner.scenario import load_scenario
+
+from rendezvous.testing.generate import suite_case
+
+
+def kinematic_defect(states: np.ndarray, h: float, wind: np.ndarray) -> np.ndarray:
+    """Trapezoidal horizontal position defects (m) of a node sequence."""
+    v, chi, gam = states[:, 3], states[:, 4], states[:, 5]
+    vel = np.column_stack([v * np.cos(gam) * np.cos(chi), v * np.cos(gam) * np.sin(chi)]) + wind
+    return np.linalg.norm(np.diff(states[:, :2], axis=0) - 0.5 * h * (vel[1:] + vel[:-1]), axis=1)
+
+
+@pytest.mark.parametrize("index", [6, 16, 8])  # loose (3 UAVs), loose (7), with wind
+def test_timed_guess_is_time_consistent(index):
+    s = suite_case(index, 0).scenario
+    a = assign(s)
+    wind = np.array(s.wind)
+    timed = initial_guess(s, a, "timed")
+    dubins = initial_guess(s, a, "dubins")
+    vlo, vhi = s.limits.planning_speed
+    worst_timed = worst_dubins = 0.0
+    for g, d, u, j in zip(timed, dubins, s.uavs, a.points, strict=True):
+        assert np.allclose(g.states[0], u.state)
+        goal = a.costs.goals[j]
+        assert np.hypot(*(g.states[-1, :2] - goal[:2])) < 1e-6
+        assert g.states[-1, 3] == pytest.approx(s.final.speed)
+        assert g.states[-1, 4] == pytest.approx(goal[2] + 2 * np.pi * round(
+            (g.states[-1, 4] - goal[2]) / (2 * np.pi)))
+        assert np.all(g.states[:, 3] >= min(vlo, u.speed) - 1e-9)
+        assert np.all(g.states[:, 3] <= max(vhi, u.speed) + 1e-9)
+        worst_timed = max(worst_timed, float(np.max(kinematic_defect(g.states, s.step, wind))))
+        worst_dubins = max(worst_dubins, float(np.max(kinematic_defect(d.states, s.step, wind))))
+    # per interval of several seconds: a few metres against tens for the constant-rate guess
+    assert worst_timed < 8.0
+    assert worst_dubins > 3 * worst_timed
+
+
+def test_timed_guess_stretches_a_path_too_short_for_the_time():
+    s = suite_case(6, 0).scenario  # loose: 40 % more time than the longest path needs at V_min
+    a = assign(s)
+    vlo = s.limits.planning_speed[0]
+    for g, p in zip(initial_guess(s, a, "timed"), a.paths, strict=True):
+        if p.length < vlo * s.rendezvous_time:
+            flown = np.sum(np.hypot(*np.diff(g.states[:, :2], axis=0).T))
+            assert flown > p.length + 0.5 * (vlo * s.rendezvous_time - p.length)
+
+
+def test_timed_guess_leaves_a_path_that_fits_the_time(configs):
+    s = load_scenario(configs / "paper-v.toml")
+    a = assign(s)
+    for g, d in zip(initial_guess(s, a, "timed"), initial_guess(s, a, "dubins"), strict=True):
+        # same path: the end course (its multiple of 2 pi) and the end point agree
+        assert g.states[-1, 4] == pytest.approx(d.states[-1, 4])
+        assert np.allclose(g.states[-1, :3], d.states[-1, :3])
