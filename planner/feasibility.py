@@ -37,6 +37,7 @@ from rendezvous.infra.errors import ScenarioError
 
 FINE_DT = 0.05  # s, the fine-grid check's step (rendezvous.planner.fine_check)
 MEMORY_FRACTION = 0.5  # of the physical memory a plan may take
+PROGRAM_BYTES = 4600.0  # peak bytes per variable and row of the convex program (measured)
 ZONE_GRID = 64  # placements per zone diameter searched for a formation clear of obstacles
 
 
@@ -153,11 +154,11 @@ def memory_estimate(scenario: Scenario) -> float:
     samples = s.rendezvous_time / FINE_DT + k + 1
     # fine grid: states, controls, derivatives and stage values per UAV, pair distances, clearances
     fine = 8.0 * samples * (n * 24 + 2 * pairs + n * m)
-    # the program: dynamics with their sensitivities, avoidance rows, and the solver's factors
+    # the program: dynamics with their sensitivities, avoidance rows, and the solver's factors;
+    # PROGRAM_BYTES per variable and row is the measured peak (docs/feasibility.md)
     nv = n * (k + 1) * 9
     rows = n * k * 6 + (pairs + n * m) * (k + 1)
-    program = 8.0 * 40.0 * (nv + rows) * 9
-    return fine + program
+    return fine + PROGRAM_BYTES * (nv + rows)
 
 
 def physical_memory() -> float:
