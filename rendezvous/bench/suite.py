@@ -26,8 +26,8 @@ from rendezvous.infra.progress import Progress
 from rendezvous.testing.generate import FAMILIES, SuiteCase, suite_case
 
 COLUMNS = ("case", "family", "n", "shape", "limits", "obstacles", "wind", "slack", "tf_s",
-           "status", "objective", "time_s", "iterations", "nlp_status", "nlp_feasible",
-           "nlp_objective", "nlp_time_s", "ratio", "reason")
+           "status", "objective", "time_s", "cpu_s", "iterations", "nlp_status", "nlp_feasible",
+           "nlp_objective", "nlp_time_s", "nlp_cpu_s", "ratio", "reason")
 NLP_FEASIBLE_TOL = 1e-3  # largest violation of P5 (m, m/s, rad) a solved NLP may keep
 
 
@@ -39,18 +39,22 @@ def _nlp(case: SuiteCase, cap: float) -> dict[str, Any]:
     s = case.scenario
     a = assign(s)
     t0 = time.perf_counter()
+    c0 = time.process_time()
     r = solve_nlp(s, a, initial_guess(s, a, "dubins"), objective="l2",
-                  ipopt_options={"max_wall_time": float(cap)})
+                  ipopt_options={"max_cpu_time": float(cap)})
     feasible = bool(r.success and r.max_violation <= NLP_FEASIBLE_TOL
                     and r.max_defect <= NLP_FEASIBLE_TOL)
     return {"nlp_status": r.status, "nlp_feasible": feasible, "nlp_objective": r.l2_cost,
-            "nlp_time_s": time.perf_counter() - t0, "nlp_max_violation": r.max_violation,
+            "nlp_time_s": time.perf_counter() - t0, "nlp_cpu_s": time.process_time() - c0,
+            "nlp_max_violation": r.max_violation,
             "nlp_max_defect": r.max_defect}
 
 
 def run_case(case: SuiteCase, options: Any, nlp_cap: float | None,
-             failures: Path | None = None) -> dict[str, Any]:
-    """One row of the suite: the analysis, our plan, and the NLP when `nlp_cap` is given."""
+             failures: Path | None = None, nlp_max_n: int = 1000) -> dict[str, Any]:
+    """One row of the suite: the analysis, our plan, and the NLP (IPOPT capped at `nlp_cap` s of
+    CPU time, so that the cap does not depend on the machine's load) when `nlp_cap` is given and
+    the case has at most `nlp_max_n` UAVs."""
     from rendezvous.planner.feasibility import analyse
     from rendezvous.planner.hierarchy import plan
 
@@ -67,9 +71,10 @@ def run_case(case: SuiteCase, options: Any, nlp_cap: float | None,
         row.update(status="infeasible", objective=math.nan, time_s=time.perf_counter() - t0,
                    iterations=0, reason=report.reasons[0])
     else:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         p = plan(s, options)
         row.update(status=p.status, objective=p.objective, time_s=time.perf_counter() - t0,
+                   cpu_s=time.process_time() - c0,
                    iterations=len(p.iterations),
                    reason="" if p.converged else "; ".join(
                        [p.status] + list(p.extra.get("diagnosis", []))[:2]))
@@ -78,7 +83,7 @@ def run_case(case: SuiteCase, options: Any, nlp_cap: float | None,
 
             failures.mkdir(parents=True, exist_ok=True)
             plot_plan(p, failures / f"case-{case.index:03d}.png", p.check)
-    if nlp_cap is not None and report.memory_bytes < 2 ** 30:
+    if nlp_cap is not None and s.n <= nlp_max_n and report.memory_bytes < 2 ** 30:
         row.update(_nlp(case, nlp_cap))
         if row["nlp_feasible"] and row["status"] == "converged":
             row["ratio"] = row["objective"] / row["nlp_objective"]
@@ -100,6 +105,10 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
                 "nlp_solved": len(solved), "converged_of_nlp_solved": len(both),
                 "median_ratio": _median([r.get("ratio") for r in both]),
                 "median_time_s": _median([r["time_s"] for r in rs]),
+                "median_cpu_s": _median([r.get("cpu_s") for r in rs]),
+                "median_nlp_cpu_s": _median([r.get("nlp_cpu_s") for r in rs]),
+                "median_cpu_s_nlp_cases": _median([r.get("cpu_s") for r in rs
+                                                   if r.get("nlp_cpu_s") is not None]),
                 "max_time_s": max((r["time_s"] for r in rs), default=math.nan),
                 "median_nlp_time_s": _median([r.get("nlp_time_s") for r in rs])}
 
@@ -118,6 +127,8 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
                                                  else math.nan),
             "speedup_median": (total["median_nlp_time_s"] / total["median_time_s"]
                                if total["median_time_s"] else math.nan),
+            "cpu_speedup_median": (total["median_nlp_cpu_s"] / total["median_cpu_s_nlp_cases"]
+                                   if total["median_cpu_s_nlp_cases"] else math.nan),
             "max_time_20_uavs_s": max(large, default=math.nan),
             "refused_but_nlp_solved": refused_but_solved, "failures": failures}
 
@@ -150,7 +161,9 @@ def table(rows: list[dict[str, Any]], summary: dict[str, Any]) -> str:
     out.append(f"converged of the NLP-solved: {_fmt(summary['converged_fraction_of_nlp_solved'], '.3f')}"
                f" (target 0.95); median objective ratio {_fmt(summary['total']['median_ratio'], '.4f')}"
                f" (target <= 1.02); planner vs NLP median time "
-               f"{_fmt(summary['speedup_median'], '.1f')}x (target 20x); slowest 20-UAV case "
+               f"{_fmt(summary['speedup_median'], '.1f')}x wall, "
+               f"{_fmt(summary['cpu_speedup_median'], '.1f')}x CPU on the NLP cases (target 20x); "
+               "slowest 20-UAV case "
                f"{_fmt(summary['max_time_20_uavs_s'], '.2f')} s (target 10 s)")
     if summary["refused_but_nlp_solved"]:
         out.append(f"REFUSED BUT SOLVED BY THE NLP: cases {summary['refused_but_nlp_solved']}")
@@ -188,7 +201,7 @@ def run(args: argparse.Namespace) -> int:
             progress.update(f"case {index} ({k}/{args.cases}): {case.family}, N = {case.scenario.n}",
                             force=True)
             row = run_case(case, options, args.nlp_time_cap if args.nlp else None,
-                           out / "failures")
+                           out / "failures", args.nlp_max_n)
             rows.append(row)
             write_text_atomic(out / "suite.csv", _csv(rows))  # a partial table survives a stop
             progress.update(f"case {index}: {row['status']} in {row['time_s']:.2f} s"

@@ -51,7 +51,9 @@ def register(sub: Any, bench: Any) -> None:
     b.add_argument("--start", type=int, default=0, help="index of the first case")
     b.add_argument("--nlp", action="store_true", help="also solve each case with CasADi + IPOPT")
     b.add_argument("--nlp-time-cap", type=float, default=60.0, metavar="S",
-                   help="IPOPT wall-time cap per case (s)")
+                   help="IPOPT CPU-time cap per case (s)")
+    b.add_argument("--nlp-max-n", type=int, default=1000, metavar="N",
+                   help="solve the NLP only for cases of at most N UAVs")
     b.add_argument("--out", type=Path, default=Path("out/bench-suite"), metavar="DIR")
     add_plan_options(b)
     b.set_defaults(func=cmd_bench_suite)
