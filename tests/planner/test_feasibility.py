@@ -142,3 +142,13 @@ def test_plan_verb_exits_2_with_one_line_and_writes_nothing(configs, run_cli, tm
     assert len(lines) == 1 and "rendezvous_time: UAV 2 needs at least" in lines[0]
     assert "rendezvous_time is 30 s" in lines[0] and "Traceback" not in err
     assert not out.exists()
+
+
+def test_fly_refuses_before_starting_anything(configs, run_cli, tmp_path):
+    text = (configs / "paper-v-j3cub.toml").read_text().replace("rendezvous_time = 80.0",
+                                                                 "rendezvous_time = 30.0")
+    path = tmp_path / "short.toml"
+    path.write_text(text)
+    code, _, err = run_cli("fly", path, "--out", tmp_path / "out")
+    assert code == 2 and "rendezvous_time: UAV" in err and "Traceback" not in err
+    assert not (tmp_path / "out").exists()
