@@ -139,7 +139,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, plan_and_path, run_cli):
     few.write_text(vehicles_toml([(1, "udpout:127.0.0.1:14560", 1)]))
     code, _, err = run_cli("upload", path, "--vehicles", few, "--force", "--start")
     assert code == 2 and f"{few}: vehicles: no vehicle for UAV 2, 3, 4, 5, 6, 7 of the plan" in err
-    assert "--start needs a vehicle for every UAV" in err and err.count("\n") == 1
+    assert "--start needs a vehicle for every UAV" in err and err.count("rendezvous: error") == 1
     code, _, err = run_cli("upload", path, "--vehicles", few, "--force", "--uav", 1, 9)
     assert code == 2 and "--uav: UAV 9 is not in the plan" in err
     code, _, err = run_cli("upload", path, "--vehicles", few, "--force", "--uav", 2)

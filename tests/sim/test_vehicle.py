@@ -75,6 +75,14 @@ def test_set_current_in_auto_restarts_from_that_item(fleet):
     assert not v.on_set_current(9999, 0.0)
 
 
+def eas_legs(schedule, eas):
+    """The true airspeed of each leg of `schedule` flown at `eas` (equivalent airspeed)."""
+    from rendezvous.mav.missions.airspeed import tas_from_eas
+
+    w = schedule.waypoints
+    return [float(tas_from_eas(eas, 0.5 * (a.alt_amsl + b.alt_amsl))) for a, b in zip(w[:-1], w[1:])]
+
+
 def test_an_untimed_mission_is_flown_at_cruise_airspeed_from_where_the_aircraft_is(fleet):
     v = fleet.vehicles[0]
     assert v.params.set("AIRSPEED_CRUISE", 27.0) is None
@@ -84,7 +92,7 @@ def test_an_untimed_mission_is_flown_at_cruise_airspeed_from_where_the_aircraft_
     assert v.schedule.waypoints[0].seq == -1  # the path starts where the aircraft is
     assert v.schedule.waypoints[1].seq == 1  # item 0 is ArduPilot's home: never flown
     speeds = [w.groundspeed for w in v.schedule.waypoints[1:]]
-    assert np.allclose(speeds, 27.0, atol=0.01)
+    assert np.allclose(speeds, eas_legs(v.schedule, 27.0), atol=0.01)  # cruise is EAS, as ArduPlane's
     fleet.run(until=10.0)
     assert len(v.log.reached) >= 4
     for e in v.log.reached:  # on the acceptance radius (or a small miss past the line)
@@ -174,7 +182,7 @@ def test_speed_change_in_auto_flies_on_at_that_speed(fleet):
     current = v.mission_seq
     assert v.on_change_speed(0, 25.0, 0.0) == MAV_RESULT_ACCEPTED
     assert v.mode == "AUTO" and v.mission_seq == current
-    assert np.allclose([w.groundspeed for w in v.schedule.waypoints[1:]], 25.0)
+    assert np.allclose([w.groundspeed for w in v.schedule.waypoints[1:]], eas_legs(v.schedule, 25.0))
     fleet.run(until=30.0)
     assert abs(v.sample.airspeed - 25.0) < 1.5
 
