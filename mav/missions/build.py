@@ -141,6 +141,7 @@ class TimedMission:
     timing_error: float  # s
     clearance: float  # m from the formation leg and loiter circle to the nearest obstacle edge
     options: MissionOptions = field(default_factory=MissionOptions)
+    unsimplified: str | None = None  # why --max-error was not applied (None: applied or not asked)
 
     @property
     def nodes(self) -> list[int]:
@@ -157,7 +158,8 @@ class TimedMission:
                 "max_error": o.max_error, "max_time_error": o.max_time_error,
                 "cross_track_error": self.cross_track_error, "timing_error": self.timing_error,
                 "rendezvous_seq": self.rendezvous_seq, "ahead_time": o.ahead_time,
-                "after_rendezvous_clearance": self.clearance}
+                "after_rendezvous_clearance": self.clearance,
+                **({"unsimplified": self.unsimplified} if self.unsimplified else {})}
 
 
 def _speed_item(seq: int, kind: int, speed: float) -> MissionItem:
@@ -340,6 +342,61 @@ def resolve_formation_leg(plan: Plan, options: MissionOptions) -> MissionOptions
 
 def build_missions(plan: Plan, options: MissionOptions | None = None) -> dict[int, TimedMission]:
     """Every UAV's timed mission, by UAV id, in the plan's order (formation leg chosen once, see
-    `resolve_formation_leg`)."""
+    `resolve_formation_leg`). With `max_error`, a simplified mission must keep the plan's margins
+    (`simplification_faults`); a UAV whose simplified path would not is given a waypoint at every
+    node instead, and its mission says why (`TimedMission.unsimplified`)."""
     o = resolve_formation_leg(plan, options or MissionOptions())
-    return {tr.id: timed_mission(plan, tr.id, o) for tr in plan.trajectories}
+    missions = {tr.id: timed_mission(plan, tr.id, o) for tr in plan.trajectories}
+    if o.max_error is None:
+        return missions
+    every_node = replace(o, max_error=None)
+    for _ in range(len(missions)):
+        faults = simplification_faults(plan, missions)
+        if not faults:
+            break
+        for uav, why in faults.items():
+            if missions[uav].options.max_error is None:
+                continue
+            missions[uav] = replace(timed_mission(plan, uav, every_node), unsimplified=why)
+    return missions
+
+
+SIMPLIFICATION_DT = 0.1  # s between the samples of a simplified path
+SIMPLIFICATION_TOLERANCE = 0.05  # m
+
+
+def simplification_faults(plan: Plan, missions: dict[int, TimedMission]) -> dict[int, str]:
+    """UAV id -> why its mission's timed polyline (straight legs between its waypoints, flown on
+    their planned times) comes closer to another UAV than the plan's separation (R plus margin),
+    or closer to an obstacle than its margin. Empty when every mission keeps them."""
+    from rendezvous.planner.separation import required_separation
+
+    s = plan.scenario
+    trs = plan.trajectories
+    t = np.arange(0.0, s.rendezvous_time + 1e-9, SIMPLIFICATION_DT)
+    paths = []
+    for tr in trs:
+        nodes = missions[tr.id].nodes
+        paths.append(np.column_stack([np.interp(t, tr.t[nodes], tr.states[nodes, c]) for c in range(3)]))
+    p = np.array(paths)  # (N, M, 3)
+    out: dict[int, str] = {}
+    margin = s.limits.obstacle_margin
+    for o_index, ob in enumerate(s.obstacles):
+        clr = np.linalg.norm(p[:, :, :2] - np.array(ob.center), axis=-1) - ob.radius
+        for i in range(len(trs)):
+            m = int(np.argmin(clr[i]))
+            if clr[i, m] < margin - SIMPLIFICATION_TOLERANCE and trs[i].id not in out:
+                out[trs[i].id] = (f"the simplified path comes {clr[i, m]:.1f} m from obstacle {o_index + 1} "
+                                  f"at t = {t[m]:.1f} s (margin {margin:g} m)")
+    need = required_separation(s, tuple(tr.point - 1 for tr in trs))
+    for i in range(len(trs)):
+        for j in range(i + 1, len(trs)):
+            d = np.linalg.norm(p[i] - p[j], axis=-1)
+            m = int(np.argmin(d))
+            if d[m] < need[i, j] - SIMPLIFICATION_TOLERANCE:
+                why = (f"the simplified paths of UAVs {trs[i].id} and {trs[j].id} come {d[m]:.1f} m apart "
+                       f"at t = {t[m]:.1f} s (planned {need[i, j]:.1f} m)")
+                for u in (trs[i].id, trs[j].id):
+                    if missions[u].options.max_error is not None:
+                        out.setdefault(u, why)
+    return out

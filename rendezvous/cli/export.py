@@ -80,6 +80,9 @@ def cmd_export(args: argparse.Namespace) -> int:
                            fence_zone=args.fence_zone, plot=not args.no_plot, notes=notes)
     for line in notes:
         print(line)
+    for uav, m in missions.items():
+        if m.unsimplified:
+            print(f"note: UAV {uav}: --max-error not applied (a waypoint at every node): {m.unsimplified}")
     if not plan.converged:
         print(f"note: exported a plan that is not converged (status {plan.status!r}, --force)")
     if (args.fence or args.fence_zone) and not mission_format(args.format).has_fence:

@@ -80,7 +80,8 @@ def eas_legs(schedule, eas):
     from rendezvous.mav.missions.airspeed import tas_from_eas
 
     w = schedule.waypoints
-    return [float(tas_from_eas(eas, 0.5 * (a.alt_amsl + b.alt_amsl))) for a, b in zip(w[:-1], w[1:])]
+    return [float(tas_from_eas(eas, 0.5 * (a.alt_amsl + b.alt_amsl)))
+            for a, b in zip(w[:-1], w[1:], strict=True)]
 
 
 def test_an_untimed_mission_is_flown_at_cruise_airspeed_from_where_the_aircraft_is(fleet):
