@@ -140,13 +140,16 @@ def parse_link(text: str, source: Any = None, key: str | None = None, baud: int 
 
 
 def mavlink2() -> ModuleType:
-    """pymavlink's `mavutil`, switched to the MAVLink 2 flavour of its dialect (idempotent)."""
+    """pymavlink's `mavutil`, switched to the MAVLink 2 flavour of the ardupilotmega dialect
+    (idempotent). Other code in the process (pymavlink itself, MAVProxy modules) may switch the
+    global dialect, to `common` say, which lacks ArduPilot's messages (WIND): it is switched back."""
     os.environ.setdefault("MAVLINK20", "1")
     from pymavlink import mavutil
 
-    if getattr(mavutil.mavlink, "WIRE_PROTOCOL_VERSION", "1.0") != "2.0":
+    if (getattr(mavutil.mavlink, "WIRE_PROTOCOL_VERSION", "1.0") != "2.0"
+            or mavutil.current_dialect != "ardupilotmega"):
         os.environ["MAVLINK20"] = "1"
-        mavutil.set_dialect(mavutil.current_dialect or "ardupilotmega")
+        mavutil.set_dialect("ardupilotmega")
     return mavutil
 
 

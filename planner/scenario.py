@@ -191,6 +191,11 @@ class VerifyConfig:
     obstacle_clearance: float = 0.0  # m
     margin_after: float = 10.0  # s flown after the rendezvous time
     timeout: float = 60.0  # s of simulated time allowed beyond rendezvous time + margin
+    # The right mission on the right vehicle: before an upload and again before a start, a vehicle
+    # farther than this from its UAV's planned start is named and nothing is started.
+    start_position: float = 250.0  # m, horizontal
+    start_altitude: float = 50.0  # m
+    start_course: float = math.pi  # rad; the default (180 deg) accepts any course, as a loiter has
 
 
 @dataclass(frozen=True)
@@ -283,6 +288,11 @@ class Scenario:
         }
         if self.verify.separation is not None:
             ver["separation"] = self.verify.separation
+        for key, value, default in (("start_position", self.verify.start_position, 250.0),
+                                    ("start_altitude", self.verify.start_altitude, 50.0),
+                                    ("start_course", math.degrees(self.verify.start_course), 180.0)):
+            if not math.isclose(value, default):
+                ver[key] = value
         return {
             "name": self.name, "rendezvous_time": self.rendezvous_time,
             "intervals": self.intervals, "separation": self.separation,
@@ -429,7 +439,10 @@ def _verify(r: TableReader) -> VerifyConfig:
                         separation=sep,
                         obstacle_clearance=r.number("obstacle_clearance", 0.0),
                         margin_after=r.number("margin_after", 10.0, minimum=0.0),
-                        timeout=r.number("timeout", 60.0, positive=True))
+                        timeout=r.number("timeout", 60.0, positive=True),
+                        start_position=r.number("start_position", 250.0, positive=True),
+                        start_altitude=r.number("start_altitude", 50.0, positive=True),
+                        start_course=math.radians(r.number("start_course", 180.0, positive=True)))
 
 
 def _wind(r: TableReader) -> tuple[float, float]:

@@ -60,8 +60,9 @@ class Px4Control:
     def __init__(self, connection: str, system_id: int, heartbeat_hz: float = 1.0,
                  on_message: Callable[[Any], None] | None = None) -> None:
         self.system_id = system_id
+        # ardupilotmega (a superset of common): the dialect is process-wide, and the rest uses it
         self.master = mavutil.mavlink_connection(connection, source_system=245, source_component=190,
-                                                 dialect="common")
+                                                 dialect="ardupilotmega")
         self.state = Px4State()
         self.on_message = on_message
         self._lock = threading.Lock()

@@ -241,6 +241,32 @@ class MavsdkSession:
         values = (h.latitude_deg, h.longitude_deg, h.absolute_altitude_m)
         return None if any(not math.isfinite(v) for v in values) else values
 
+    def position(self, timeout: float = 2.0) -> Any:
+        """The vehicle's position and course from MAVSDK's telemetry, as a
+        `rendezvous.mav.gcs.position.Fix` (None while it has none)."""
+        import math
+
+        from rendezvous.mav.gcs.position import Fix
+
+        telemetry = self._telemetry_plugin()
+        deadline = time.monotonic() + timeout
+        while True:
+            p = telemetry.position()
+            values = (p.latitude_deg, p.longitude_deg, p.absolute_altitude_m)
+            if all(math.isfinite(v) for v in values) and (values[0] or values[1]):
+                break
+            if time.monotonic() > deadline:
+                return None
+            time.sleep(0.05)
+        course = None
+        try:
+            v = telemetry.velocity_ned()
+            if math.hypot(v.north_m_s, v.east_m_s) > 1.0:
+                course = math.atan2(v.east_m_s, v.north_m_s)
+        except Exception:  # an older MAVSDK without velocity: position only
+            pass
+        return Fix(lat=values[0], lon=values[1], alt_amsl=values[2], course=course)
+
     def last_heard(self) -> float | None:
         """0 while MAVSDK considers the system connected (its own heartbeat timeout), else None."""
         return 0.0 if self.system is not None and self.system.is_connected() else None

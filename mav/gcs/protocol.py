@@ -68,6 +68,7 @@ from rendezvous.mav.dialect import (
     MAV_RESULT_UNSUPPORTED,
     MAV_STATE_ACTIVE,
     MAV_TYPE_GCS,
+    MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
     MAVLINK_MSG_ID_HEARTBEAT,
     MAVLINK_MSG_ID_HOME_POSITION,
     PLANE_MODE_AUTO,
@@ -734,6 +735,21 @@ class PymavlinkSession:
         if hp is None:
             return None
         return hp.latitude * 1e-7, hp.longitude * 1e-7, hp.altitude * 1e-3
+
+    def position(self, timeout: float = 2.0) -> Any:
+        """The vehicle's latest GLOBAL_POSITION_INT as a `rendezvous.mav.gcs.position.Fix`
+        (requested if none has come), or None when it sends none within `timeout`."""
+        from rendezvous.mav.gcs.position import fix_from_global_position
+
+        if "GLOBAL_POSITION_INT" not in self.channel.latest:
+            try:
+                self.client.command(MAV_CMD_REQUEST_MESSAGE, MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+                                    timeout=timeout / 3)
+            except CommandError:
+                pass
+            self.channel.wait_for(lambda: "GLOBAL_POSITION_INT" in self.channel.latest, timeout)
+        msg = self.channel.latest.get("GLOBAL_POSITION_INT")
+        return None if msg is None else fix_from_global_position(msg)
 
     def last_heard(self) -> float | None:
         """Seconds since the vehicle's last HEARTBEAT (None: never heard)."""

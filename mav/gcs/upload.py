@@ -34,6 +34,7 @@ from typing import Any
 from rendezvous.mav.dialect import autopilot as autopilot_named
 from rendezvous.mav.gcs.compare import compare_missions
 from rendezvous.mav.gcs.params import read_airspeed_band
+from rendezvous.mav.gcs.position import ExpectedStart
 from rendezvous.mav.gcs.transfer import CommandError, MissionTimeout, TransferTiming, VerifyError
 from rendezvous.mav.gcs.vehicles import Vehicle
 from rendezvous.mav.missions.airspeed import AirspeedBand
@@ -65,6 +66,7 @@ class UploadJob:
     vehicle: Vehicle
     build: Callable[[Any], Missions]  # autopilot name (or VehicleFacts with facts=True) -> the items
     facts: bool = False  # read the vehicle's airspeed band (ArduPilot, pymavlink) and pass VehicleFacts
+    expected: ExpectedStart | None = None  # where the vehicle must be before upload and start
 
 
 @dataclass
@@ -201,10 +203,27 @@ def _first_item(autopilot: str, items: list[MissionItem]) -> int:
     return 1 if autopilot_named(autopilot).home_at_seq0 and len(items) > 1 else 0
 
 
+def _check_position(session: Any, job: UploadJob, when: str) -> None:
+    """PositionError unless the vehicle reports a position within its UAV's planned start."""
+    assert job.expected is not None
+    fix = session.position()
+    if fix is None:
+        raise PositionError(f"UAV {job.vehicle.uav}: {job.vehicle.label} sends no position "
+                            f"(GLOBAL_POSITION_INT) {when}: nothing is uploaded or started blind")
+    wrong = job.expected.mismatch(fix)
+    if wrong is not None:
+        raise PositionError(f"UAV {job.vehicle.uav}: {job.vehicle.label} {wrong} ({when})")
+
+
+class PositionError(RuntimeError):
+    """A vehicle is not where its UAV's plan starts: it would be given another UAV's mission."""
+
+
 def _run_vehicle(job: UploadJob, session: Any, report: VehicleReport, *, autopilot: str | None, fence: bool,
                  start: bool, gate: StartGate | None, discovery_timeout: float, arm_timeout: float,
-                 attempts: int) -> None:
+                 attempts: int, checked: StartGate | None = None) -> None:
     at_gate = False
+    arrived = [False]  # at the `checked` gate (every vehicle where its plan starts) before any upload
     try:
         report.stage = "connect"
         t0 = time.monotonic()
@@ -212,6 +231,20 @@ def _run_vehicle(job: UploadJob, session: Any, report: VehicleReport, *, autopil
         report.connect_s = time.monotonic() - t0
         ap = job.vehicle.autopilot or autopilot or info.autopilot_name
         report.autopilot = ap
+        if job.expected is not None:
+            report.stage = "position"
+            _check_position(session, job, "before the upload")
+        if checked is not None:
+            arrived[0] = True
+            if checked.arrive(True, report.label) is None:
+                report.stage = "position"
+                report.error = ("not uploaded: " + ", ".join(checked.failed) + " failed before the upload"
+                                if checked.failed else "not uploaded: the other vehicles did not answer")
+                report.progress = "not uploaded"
+                if gate is not None:
+                    at_gate = True
+                    gate.arrive(False, report.label)
+                return
         report.stage = "build"
         if job.facts:
             band = None
@@ -237,6 +270,8 @@ def _run_vehicle(job: UploadJob, session: Any, report: VehicleReport, *, autopil
             session.arm(arm_timeout)
             report.armed_by_us = True
         report.stage = "start"
+        if job.expected is not None:
+            _check_position(session, job, "before the start")
         session.set_current(_first_item(ap, missions.mission))
         report.progress = "ready to start"
         at_gate = True
@@ -262,6 +297,8 @@ def _run_vehicle(job: UploadJob, session: Any, report: VehicleReport, *, autopil
     except Exception as exc:  # reported per vehicle; the others go on
         report.error = str(exc) or type(exc).__name__
         report.progress = f"failed ({report.stage})"
+        if checked is not None and not arrived[0]:
+            checked.arrive(False, report.label)
         if gate is not None and not at_gate:
             gate.arrive(False, report.label)
     finally:
@@ -286,6 +323,8 @@ def upload_all(jobs: list[UploadJob], *, backend: str = "pymavlink", autopilot: 
     own = links is None
     links = _open_links(jobs, backend, signing) if links is None else links
     gate = StartGate(len(jobs), start_at) if start else None
+    # every vehicle's position is checked before any of them is given a mission
+    checked = StartGate(len(jobs)) if any(j.expected is not None for j in jobs) else None
     sessions: list[Any] = []
     threads = []
     try:
@@ -295,7 +334,7 @@ def upload_all(jobs: list[UploadJob], *, backend: str = "pymavlink", autopilot: 
             t = threading.Thread(target=_run_vehicle, args=(job, session, report),
                                  kwargs=dict(autopilot=autopilot, fence=fence, start=start, gate=gate,
                                              discovery_timeout=discovery_timeout, arm_timeout=arm_timeout,
-                                             attempts=attempts),
+                                             attempts=attempts, checked=checked),
                                  name=f"upload UAV {job.vehicle.uav}", daemon=True)
             threads.append(t)
         for t in threads:

@@ -56,6 +56,10 @@ def register(sub: Any, bench: Any) -> None:
     p.add_argument("--fence", action="store_true", help="also upload the obstacles as a geofence")
     p.add_argument("--fence-zone", action="store_true", help="with --fence: the zone as an inclusion circle")
     p.add_argument("--start", action="store_true", help="arm where needed and start all missions together")
+    p.add_argument("--no-position-check", action="store_true",
+                   help="do not check, before the upload and before --start, that each vehicle is at its "
+                        "UAV's planned start ([verify] start_position / start_altitude / start_course): "
+                        "for vehicles still on the ground")
     p.add_argument("--uav", type=int, nargs="+", default=None, metavar="ID",
                    help="only these UAVs of the plan (default: every UAV the vehicles file names)")
     p.add_argument("--timeout", type=positive, default=10.0, metavar="S",
@@ -216,7 +220,13 @@ def cmd_upload(args: argparse.Namespace) -> int:
                 return Missions(mission=cache[key], fence=fence)
         return build
 
-    jobs = [UploadJob(vehicle=v, build=builder(uav), facts=True)
+    from rendezvous.mav.gcs.position import ExpectedStart
+
+    if args.no_position_check:
+        print("note: --no-position-check: the vehicles' positions are not compared with their planned "
+              "starts", file=sys.stderr)
+    jobs = [UploadJob(vehicle=v, build=builder(uav), facts=True,
+                      expected=None if args.no_position_check else ExpectedStart.for_uav(plan, uav))
             for uav, v in select_vehicles(plan, vehicles, args.vehicles, args.uav, args.start)]
     progress = Progress("upload", quiet=args.quiet)
     reports = upload_all(jobs, backend=args.backend, autopilot=args.autopilot, fence=args.fence,

@@ -265,6 +265,7 @@ def _run(scenario: Scenario, plan: Plan, o: FlyOptions, tmp: Path, wall: dict[st
 def _fly_fleet(scenario: Scenario, missions: dict[int, Any], o: FlyOptions, wall: dict[str, float]
                ) -> tuple[Any, list[Any], Any]:
     from rendezvous.infra.progress import Progress
+    from rendezvous.mav.gcs.position import ExpectedStart
     from rendezvous.mav.gcs.upload import Missions, UploadJob, upload_all
     from rendezvous.mav.gcs.vehicles import Vehicle
     from rendezvous.mav.links import parse_link
@@ -293,7 +294,8 @@ def _fly_fleet(scenario: Scenario, missions: dict[int, Any], o: FlyOptions, wall
         if o.connect is not None:
             connections = [(u, o.connect(u, c), s) for u, c, s in connections]
         jobs = [UploadJob(Vehicle(uav=u, connection=c, link=parse_link(c), system_id=s),
-                          lambda autopilot, u=u: Missions(missions[u].items))
+                          lambda autopilot, u=u: Missions(missions[u].items),
+                          expected=ExpectedStart.for_scenario(scenario, u))
                 for u, c, s in connections]
         reports = upload_all(jobs, backend=o.backend, autopilot=o.autopilot, start=True,
                              progress=Progress("upload", quiet=o.quiet))

@@ -23,6 +23,10 @@ from rendezvous.planner.plan_io import save_plan
 from rendezvous.planner.scenario import load_scenario
 from rendezvous.sim.arduplane import ArduPlaneInstance, find_arduplane, wait_mission_storage, why_no_arduplane
 
+# the vehicles here do not sit at their UAVs' planned starts (that check is tested on its own)
+UPLOAD = ("upload", "--no-position-check")
+
+
 BINARY = find_arduplane()
 pytestmark = pytest.mark.skipif(BINARY is None, reason=f"no ArduPlane SITL: {why_no_arduplane()}")
 ROOT = Path(__file__).resolve().parents[2]
@@ -59,12 +63,12 @@ def test_upload_to_arduplane_verifies_with_and_without_fence(tmp_path, run_cli):
         vehicles = tmp_path / "vehicles.toml"
         vehicles.write_text(vehicles_toml([(UAV, inst.connection, UAV)]))
 
-        code, out, err = run_cli("upload", tmp_path / "plan.json", "--vehicles", vehicles, "--force",
+        code, out, err = run_cli(*UPLOAD, tmp_path / "plan.json", "--vehicles", vehicles, "--force",
                                  "--quiet")
         assert code == 0, err
         assert "note: no vehicle for UAV 1, 2, 4, 5, 6, 7 of the plan" in err
         assert "1 missions uploaded and verified" in out and "ardupilot" in out
-        code, out, err = run_cli("upload", tmp_path / "plan.json", "--vehicles", vehicles, "--force",
+        code, out, err = run_cli(*UPLOAD, tmp_path / "plan.json", "--vehicles", vehicles, "--force",
                                  "--fence", "--fence-zone", "--uav", UAV, "--quiet")
         assert code == 0, err
 
@@ -88,7 +92,7 @@ def test_upload_to_arduplane_verifies_with_and_without_fence(tmp_path, run_cli):
 
         with Session(inst) as s:
             assert set_param(s.channel, "AIRSPEED_MAX", 22.0) == 22.0
-        code, out, err = run_cli("upload", tmp_path / "plan.json", "--vehicles", vehicles, "--force",
+        code, out, err = run_cli(*UPLOAD, tmp_path / "plan.json", "--vehicles", vehicles, "--force",
                                  "--quiet")
         assert code == 1
         assert f"UAV {UAV} failed (build)" in err and "outside the vehicle's AIRSPEED_MIN..AIRSPEED_MAX " \

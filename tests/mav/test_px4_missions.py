@@ -109,7 +109,8 @@ def test_real_px4_rejects_without_landing_and_accepts_pattern_or_parameter(plan,
         pytest.skip(f"{PX4_ENV} is not set or missing (a PX4 px4_sitl_default build folder or a .tgz of it)")
     save_plan(plan, tmp_path / "plan.json")
     vehicles = tmp_path / "vehicles.toml"
-    upload = ("upload", tmp_path / "plan.json", "--vehicles", vehicles, "--force", "--quiet")
+    upload = ("upload", "--no-position-check", tmp_path / "plan.json", "--vehicles", vehicles, "--force",
+              "--quiet")
     with Px4Fleet(plan.scenario, runtime, max_seconds=120) as fleet:
         fleet.write_vehicles(vehicles)
         control = fleet.controls[1]

@@ -19,6 +19,10 @@ from rendezvous.planner.scenario import load_scenario
 from rendezvous.testing.standalone import StandaloneFleet
 from tests.conftest import free_port
 
+# the vehicles here do not sit at their UAVs' planned starts (that check is tested on its own)
+UPLOAD = ("upload", "--no-position-check")
+
+
 HEX = "a1" * 32
 
 
@@ -48,7 +52,7 @@ def test_upload_all_seven_and_start_together(tmp_path, plan_and_path, run_cli):
     plan, path = plan_and_path
     with StandaloneFleet.create(7, moving=False, max_seconds=90) as fleet:
         vehicles = write_vehicles(tmp_path, fleet)
-        code, out, err = run_cli("upload", path, "--vehicles", vehicles, "--force", "--autopilot", "generic",
+        code, out, err = run_cli(*UPLOAD, path, "--vehicles", vehicles, "--force", "--autopilot", "generic",
                                  "--start", "--quiet")
         assert code == 0, err
         assert "7 missions uploaded, verified and started" in out
@@ -66,7 +70,7 @@ def test_autopilot_detected_from_the_heartbeat_and_fence(tmp_path, plan_and_path
     ardupilot = MAV_AUTOPILOT_ARDUPILOTMEGA
     with StandaloneFleet.create(7, autopilot=ardupilot, moving=False, max_seconds=90) as fleet:
         vehicles = write_vehicles(tmp_path, fleet)
-        code, out, err = run_cli("upload", path, "--vehicles", vehicles, "--force", "--fence", "--quiet")
+        code, out, err = run_cli(*UPLOAD, path, "--vehicles", vehicles, "--force", "--fence", "--quiet")
         assert code == 0, err
         ep = fleet.endpoint(3)
         held = ep.missions.items()
@@ -90,7 +94,7 @@ def test_downloads_in_every_format(tmp_path, plan_and_path, run_cli):
     plan, path = plan_and_path
     with StandaloneFleet.create(7, moving=False, max_seconds=90) as fleet:
         vehicles = write_vehicles(tmp_path, fleet)
-        code, _, err = run_cli("upload", path, "--vehicles", vehicles, "--force", "--autopilot", "px4",
+        code, _, err = run_cli(*UPLOAD, path, "--vehicles", vehicles, "--force", "--autopilot", "px4",
                                "--quiet")
         assert code == 0, err
         held = fleet.endpoint(5).missions.items()
@@ -113,7 +117,7 @@ def test_a_missing_vehicle_is_named_and_nobody_starts(tmp_path, plan_and_path, r
     plan, path = plan_and_path
     with StandaloneFleet.create(7, moving=False, max_seconds=90) as fleet:
         vehicles = write_vehicles(tmp_path, fleet, replace={3: f"udpout:127.0.0.1:{free_port()}"})
-        code, out, err = run_cli("upload", path, "--vehicles", vehicles, "--force", "--autopilot", "generic",
+        code, out, err = run_cli(*UPLOAD, path, "--vehicles", vehicles, "--force", "--autopilot", "generic",
                                  "--start", "--timeout", "1", "--quiet")
         assert code == 1
         assert "UAV 3 failed (connect)" in err and "no HEARTBEAT from system 3" in err
@@ -130,21 +134,21 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, plan_and_path, run_cli):
     plan, path = plan_and_path
     bad = tmp_path / "bad.toml"
     bad.write_text('[[vehicles]]\nuav = 1\nconnection = "udpout:127.0.0.1:14560"\nsystem_id = 1\nsysid = 1\n')
-    code, out, err = run_cli("upload", path, "--vehicles", bad, "--force")
+    code, out, err = run_cli(*UPLOAD, path, "--vehicles", bad, "--force")
     assert code == 2 and err.count("rendezvous: error") == 1 and "Traceback" not in err
     assert f"{bad}: vehicles[0].sysid: unknown key" in err
-    code, _, err = run_cli("upload", path, "--vehicles", bad)
+    code, _, err = run_cli(*UPLOAD, path, "--vehicles", bad)
     assert code == 2 and "not converged" in err and "--force" in err
     few = tmp_path / "few.toml"
     few.write_text(vehicles_toml([(1, "udpout:127.0.0.1:14560", 1)]))
-    code, _, err = run_cli("upload", path, "--vehicles", few, "--force", "--start")
+    code, _, err = run_cli(*UPLOAD, path, "--vehicles", few, "--force", "--start")
     assert code == 2 and f"{few}: vehicles: no vehicle for UAV 2, 3, 4, 5, 6, 7 of the plan" in err
     assert "--start needs a vehicle for every UAV" in err and err.count("rendezvous: error") == 1
-    code, _, err = run_cli("upload", path, "--vehicles", few, "--force", "--uav", 1, 9)
+    code, _, err = run_cli(*UPLOAD, path, "--vehicles", few, "--force", "--uav", 1, 9)
     assert code == 2 and "--uav: UAV 9 is not in the plan" in err
-    code, _, err = run_cli("upload", path, "--vehicles", few, "--force", "--uav", 2)
+    code, _, err = run_cli(*UPLOAD, path, "--vehicles", few, "--force", "--uav", 2)
     assert code == 2 and f"{few}: vehicles: no vehicle for UAV 2 given with --uav" in err
-    code, _, err = run_cli("upload", path, "--vehicles", few, "--force", "--signing-key-env", "RV_UNSET_VAR")
+    code, _, err = run_cli(*UPLOAD, path, "--vehicles", few, "--force", "--signing-key-env", "RV_UNSET_VAR")
     assert code == 2 and "RV_UNSET_VAR: not set" in err
     code, _, err = run_cli("download", "--uav", 1, "--format", "qgc", "--out", tmp_path / "x.plan")
     assert code == 2 and "--vehicles" in err
@@ -160,12 +164,12 @@ def test_signed_upload_from_an_environment_key(tmp_path, plan_and_path, run_cli,
                                 max_seconds=90) as fleet:
         vehicles = write_vehicles(tmp_path, fleet)
         monkeypatch.setenv("RV_SIGNING_KEY", HEX)
-        code, out, err = run_cli("upload", path, "--vehicles", vehicles, "--force", "--autopilot", "generic",
+        code, out, err = run_cli(*UPLOAD, path, "--vehicles", vehicles, "--force", "--autopilot", "generic",
                                  "--signing-key-env", "RV_SIGNING_KEY", "--quiet")
         assert code == 0, err
         assert HEX not in out + err
         assert all(len(ep.missions.items()) == 84 for ep in fleet.endpoints)
-        code, _, err = run_cli("upload", path, "--vehicles", vehicles, "--force", "--backend", "mavsdk",
+        code, _, err = run_cli(*UPLOAD, path, "--vehicles", vehicles, "--force", "--backend", "mavsdk",
                                "--signing-key-env", "RV_SIGNING_KEY")
         assert code == 2 and "MAVSDK has no MAVLink2 signing" in err
 
@@ -174,7 +178,7 @@ def test_mavsdk_backend_from_the_cli(tmp_path, plan_and_path, run_cli):
     plan, path = plan_and_path
     with StandaloneFleet.create(7, moving=False, max_seconds=90) as fleet:
         vehicles = write_vehicles(tmp_path, fleet)
-        code, out, err = run_cli("upload", path, "--vehicles", vehicles, "--force", "--autopilot", "generic",
+        code, out, err = run_cli(*UPLOAD, path, "--vehicles", vehicles, "--force", "--autopilot", "generic",
                                  "--backend", "mavsdk", "--quiet")
         assert code == 0, err
         for uav, ep in zip(fleet.uav_ids, fleet.endpoints, strict=True):
@@ -294,13 +298,13 @@ def test_a_vehicles_file_for_some_uavs_and_the_uav_option(tmp_path, plan_and_pat
                                                                          strict=True) if uav in (2, 5)]
         some = tmp_path / "some.toml"
         some.write_text(vehicles_toml(entries))
-        code, out, err = run_cli("upload", path, "--vehicles", some, "--force", "--autopilot", "generic",
+        code, out, err = run_cli(*UPLOAD, path, "--vehicles", some, "--force", "--autopilot", "generic",
                                  "--quiet")
         assert code == 0, err
         assert "note: no vehicle for UAV 1, 3, 4, 6, 7 of the plan: not uploaded" in err
         assert "2 missions uploaded and verified" in out
         assert fleet.endpoint(2).missions.items() and not fleet.endpoint(3).missions.items()
-        code, out, err = run_cli("upload", path, "--vehicles", some, "--force", "--autopilot", "generic",
+        code, out, err = run_cli(*UPLOAD, path, "--vehicles", some, "--force", "--autopilot", "generic",
                                  "--uav", 5, "--start", "--quiet")
         assert code == 0, err
         assert "1 missions uploaded, verified and started" in out

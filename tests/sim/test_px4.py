@@ -17,6 +17,10 @@ from rendezvous.planner.plan_io import save_plan
 from rendezvous.planner.scenario import scenario_from_dict
 from rendezvous.sim.px4 import PX4_ENV, Px4Fleet, Px4Ports, resolve_runtime
 
+# the vehicles here do not sit at their UAVs' planned starts (that check is tested on its own)
+UPLOAD = ("upload", "--no-position-check")
+
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -68,7 +72,7 @@ def test_upload_to_px4_sitl_verifies_by_download(tmp_path, run_cli):
         assert (uav, system_id) == (1, 1) and connection.startswith("udpin:127.0.0.1:1867")
         fleet.write_vehicles(tmp_path / "vehicles.toml")
         assert 'autopilot = "px4"' in (tmp_path / "vehicles.toml").read_text()
-        code, out, err = run_cli("upload", tmp_path / "plan.json", "--vehicles", tmp_path / "vehicles.toml",
+        code, out, err = run_cli(*UPLOAD, tmp_path / "plan.json", "--vehicles", tmp_path / "vehicles.toml",
                                  "--autopilot", "px4", "--force", "--quiet")
         assert code == 0, err
         assert "1 missions uploaded and verified" in out

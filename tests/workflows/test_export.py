@@ -15,6 +15,9 @@ from rendezvous.planner.scenario import load_scenario
 from rendezvous.infra.resources import config_path
 from rendezvous.testing.standalone import StandaloneFleet
 
+# the vehicles here do not sit at their UAVs' planned starts (that check is tested on its own)
+UPLOAD = ("upload", "--no-position-check")
+
 
 @pytest.fixture(scope="module")
 def sound():
@@ -59,7 +62,7 @@ def test_upload_refuses_before_connecting(sound, tmp_path, run_cli):
 
         vehicles.write_text(vehicles_toml([(u, ep.connection, ep.system_id)
                                            for u, ep in zip(fleet.uav_ids, fleet.endpoints, strict=True)]))
-        code, out, err = run_cli("upload", path, "--vehicles", vehicles, "--quiet")
+        code, out, err = run_cli(*UPLOAD, path, "--vehicles", vehicles, "--quiet")
         assert code == 2 and len(err.strip().splitlines()) == 1
         assert "obstacle" in err and f"UAV {forged['uavs'][0]['id']}" in err
         assert all(len(ep.missions.items()) == 0 for ep in fleet.endpoints)
