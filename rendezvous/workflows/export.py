@@ -150,21 +150,29 @@ def write_missions(plan: Any, missions: dict[int, Any], out_dir: str | Path, fmt
             written = {n: _digest(tmp / n) for n in names}
             (tmp / MANIFEST).write_text(json.dumps({"format": MANIFEST_FORMAT, "files": written},
                                                    indent=1) + "\n", encoding="utf-8")
-            if not out.exists():
-                os.replace(tmp, out)
-            else:
-                earlier = read_manifest(out)
-                for name in names:
-                    os.replace(tmp / name, out / name)
-                os.replace(tmp / MANIFEST, out / MANIFEST)
-                tmp.rmdir()
-                _remove_stale(out, earlier, set(names), notes)
+            install_missions(tmp, out, notes)
         except OSError as exc:
             raise OutputError(out, None, f"cannot write the missions: {exc.strerror or exc}") from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return [out / n for n in names]
+
+
+def install_missions(tmp: Path, out: Path, notes: list[str] | None = None) -> None:
+    """Move a finished missions folder `tmp` (with its manifest) to `out`: renamed into place when
+    `out` does not exist, else merged into it, the files of an earlier export that this one did
+    not write removed if unchanged (`_remove_stale`), and nothing else touched."""
+    if not out.exists():
+        os.replace(tmp, out)
+        return
+    names = sorted(read_manifest(tmp))
+    earlier = read_manifest(out)
+    for name in names:
+        os.replace(tmp / name, out / name)
+    os.replace(tmp / MANIFEST, out / MANIFEST)
+    shutil.rmtree(tmp, ignore_errors=True)
+    _remove_stale(out, earlier, set(names), notes)
 
 
 def _remove_stale(out: Path, earlier: dict[str, str], now: set[str], notes: list[str] | None) -> None:

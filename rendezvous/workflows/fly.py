@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from rendezvous.infra.errors import PlanError
+from rendezvous.infra.output import OutputError, check_output_dir
 from rendezvous.planner.plan_io import Plan
 from rendezvous.planner.scenario import Scenario
 
@@ -157,12 +158,17 @@ def _install(tmp: Path, out: Path) -> None:
     if not out.exists():
         os.replace(tmp, out)
         return
+    from rendezvous.workflows.export import install_missions
+
     for name in os.listdir(tmp):
         target = out / name
+        if name == "missions" and target.is_dir() and not target.is_symlink():
+            install_missions(tmp / name, target)  # the user's own files there are left alone
+            continue
         if target.is_dir() and not target.is_symlink():
-            shutil.rmtree(target)
+            raise FlyError(f"{target} is a folder: cannot put the flight's {name} there")
         os.replace(tmp / name, target)
-    tmp.rmdir()
+    shutil.rmtree(tmp, ignore_errors=True)
 
 
 def fly(scenario: Scenario, out: str | Path, plan: Plan | None = None, plan_options: Any = None,
@@ -171,6 +177,10 @@ def fly(scenario: Scenario, out: str | Path, plan: Plan | None = None, plan_opti
     docstring. The report says whether the checks passed; FlyError when the loop could not run."""
     o = options or FlyOptions()
     out = Path(out)
+    check_output_dir(out, "output folder")  # before any work
+    for name in OUTPUTS:
+        if name != "missions" and (out / name).is_dir():
+            raise OutputError(out / name, None, f"is a folder where the flight writes its {name}")
     warnings: list[str] = []
     wall: dict[str, float] = {}
     t_start = time.perf_counter()

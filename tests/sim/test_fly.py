@@ -367,3 +367,32 @@ def test_unknown_wind_is_flown_and_reported(flown, tmp_path, capsys):
               f"{report['min_separation_m']['value']:.1f} m, failed {report['failed']}")
     assert report["checks"]["rendezvous_reached"]["pass"]
     assert report["arrival_spread_s"] <= 1.0
+
+
+def test_output_problems_are_found_before_flying(flown, tmp_path):
+    a_file = tmp_path / "a-file"
+    a_file.write_text("keep")
+    for out, message in ((a_file, "is a file, not a folder"), (a_file / "sub", "is a file")):
+        t0 = time.perf_counter()
+        code, stdout, stderr = run("fly", V_CONFIG, "--plan", flown["out"] / "plan.json", "--out", out)
+        assert code == 2 and message in stderr and len(stderr.strip().splitlines()) == 1
+        assert time.perf_counter() - t0 < 5.0 and "Traceback" not in stderr  # nothing was flown
+    assert a_file.read_text() == "keep"
+    taken = tmp_path / "taken"
+    (taken / "report.json").mkdir(parents=True)
+    code, _, stderr = run("fly", V_CONFIG, "--plan", flown["out"] / "plan.json", "--out", taken)
+    assert code == 2 and "report.json" in stderr and "is a folder" in stderr
+
+
+def test_fly_leaves_the_users_files_in_missions(flown, tmp_path):
+    out = tmp_path / "v"
+    (out / "missions").mkdir(parents=True)
+    (out / "missions" / "notes.txt").write_text("mine")
+    (out / "missions" / "uav9.plan").write_text("not written by rendezvous")
+    code, _, stderr = run("fly", V_CONFIG, "--plan", flown["out"] / "plan.json", "--out", out, "--quiet")
+    assert code == 0, stderr
+    assert (out / "missions" / "notes.txt").read_text() == "mine"
+    assert (out / "missions" / "uav9.plan").read_text() == "not written by rendezvous"
+    ours = sorted(p.name for p in (out / "missions").glob("uav?.plan") if p.name != "uav9.plan")
+    assert ours == [f"uav{i}.plan" for i in range(1, 8)]
+    assert not list(tmp_path.glob(".*fly-*"))
