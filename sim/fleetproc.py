@@ -101,7 +101,7 @@ class FleetProcess:
             except (EOFError, OSError) as exc:
                 raise FleetProcessError(f"the SITL fleet process is gone ({exc})") from None
             if kind == "error":
-                raise FleetProcessError(f"the SITL fleet failed: {value}")
+                raise FleetProcessError(f"the SITL fleet failed: {str(value).splitlines()[0]}")
             if kind == "done":
                 self._done = value
                 if want == "done":
@@ -113,8 +113,22 @@ class FleetProcess:
     def _ask(self, what: str, timeout: float, *args: Any) -> Any:
         if self._conn is None:
             raise FleetProcessError("the SITL fleet is not running (call start() first)")
-        self._conn.send((what, *args))
+        try:
+            self._conn.send((what, *args))
+        except (OSError, EOFError):  # the child has ended: say what it said, not a broken pipe
+            raise FleetProcessError(self._last_words() or "the SITL fleet process is gone") from None
         return self._receive(timeout, what)[1]
+
+    def _last_words(self) -> str | None:
+        """The error the child sent before it ended, if any (first line)."""
+        try:
+            while self._conn.poll(0.2):
+                kind, value = self._conn.recv()
+                if kind == "error":
+                    return f"the SITL fleet failed: {str(value).splitlines()[0]}"
+        except (OSError, EOFError):
+            pass
+        return None
 
     def status(self, timeout: float = 10.0) -> FleetStatus:
         return self._ask("status", timeout)

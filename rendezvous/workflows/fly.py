@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from rendezvous.infra.errors import PlanError
+from rendezvous.infra.errors import InputError, PlanError
 from rendezvous.infra.output import OutputError, check_output_dir
 from rendezvous.planner.plan_io import Plan
 from rendezvous.planner.scenario import Scenario
@@ -178,6 +178,10 @@ def fly(scenario: Scenario, out: str | Path, plan: Plan | None = None, plan_opti
     o = options or FlyOptions()
     out = Path(out)
     check_output_dir(out, "output folder")  # before any work
+    if o.wind is not None and math.hypot(*o.wind) >= scenario.limits.speed[0]:
+        raise InputError(None, "--wind", f"{math.hypot(*o.wind):g} m/s is at or above the UAVs' minimum "
+                                         f"airspeed ({scenario.limits.speed[0]:g} m/s, limits.speed): "
+                                         "they could not make headway")
     for name in OUTPUTS:
         if name != "missions" and (out / name).is_dir():
             raise OutputError(out / name, None, f"is a folder where the flight writes its {name}")

@@ -396,3 +396,11 @@ def test_fly_leaves_the_users_files_in_missions(flown, tmp_path):
     ours = sorted(p.name for p in (out / "missions").glob("uav?.plan") if p.name != "uav9.plan")
     assert ours == [f"uav{i}.plan" for i in range(1, 8)]
     assert not list(tmp_path.glob(".*fly-*"))
+
+
+def test_a_wind_no_aircraft_can_fly_is_refused_before_flying(flown, tmp_path):
+    code, _, stderr = run("fly", V_CONFIG, "--plan", flown["out"] / "plan.json", "--wind", "120", "0",
+                          "--out", tmp_path / "w")
+    assert code == 2 and len(stderr.strip().splitlines()) == 1
+    assert "--wind: 120 m/s is at or above the UAVs' minimum airspeed (20 m/s" in stderr
+    assert not (tmp_path / "w").exists()
