@@ -39,8 +39,8 @@ from rendezvous.planner.scenario import load_scenario
 
 from rendezvous.infra.errors import PlanError
 from rendezvous.infra.output import OutputError
+from rendezvous.testing.network import free_port
 from rendezvous.workflows.export import MANIFEST, export_plan, write_missions
-from tests.conftest import free_port
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 MAV_AUTOPILOT = {"ardupilot": mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, "px4": mavlink2.MAV_AUTOPILOT_PX4,

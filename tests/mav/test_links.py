@@ -8,7 +8,7 @@ import socket
 import pytest
 from rendezvous.mav.links import Link, LinkError, LinkOpenError, mavlink2, open_mavlink, parse_link
 
-from tests.conftest import free_port
+from rendezvous.testing.network import free_port
 
 
 @pytest.mark.parametrize("text, expected", [

@@ -16,9 +16,9 @@ from rendezvous.mav.gcs.transfer import DiscoveryError, MissionNack, MissionTime
 from rendezvous.mav.links import mavlink_module, parse_link
 from rendezvous.mav.missions.items import MissionItem
 
+from rendezvous.testing.network import free_port
 from rendezvous.testing.relay import LossyRelay
 from rendezvous.testing.standalone import StandaloneFleet
-from tests.conftest import free_port
 
 ml = mavlink_module()
 

@@ -16,8 +16,8 @@ from rendezvous.planner.guess import guess_plan
 from rendezvous.planner.plan_io import save_plan
 from rendezvous.planner.scenario import load_scenario
 
+from rendezvous.testing.network import free_port
 from rendezvous.testing.standalone import StandaloneFleet
-from tests.conftest import free_port
 
 # the vehicles here do not sit at their UAVs' planned starts (that check is tested on its own)
 UPLOAD = ("upload", "--no-position-check")

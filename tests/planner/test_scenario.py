@@ -68,9 +68,9 @@ def test_named_shapes_match_the_issue_rule():
 
 
 def _paper_text() -> str:
-    from tests.conftest import CONFIGS
+    from rendezvous.infra.resources import config_path
 
-    return (CONFIGS / "paper-v.toml").read_text()
+    return config_path("paper-v.toml").read_text()
 
 
 def _mutated(tmp_path, edit):  # noqa: ANN001
