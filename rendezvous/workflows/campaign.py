@@ -144,10 +144,15 @@ class _Stream:
 _SPEC: CampaignSpec | None = None
 
 
+# One thread per worker in the numerical libraries: the runs are the parallelism, and two workers
+# whose BLAS each spawn a thread per core slow each other down. Set before a worker starts (the
+# libraries read it when they load), so a worker started by the forkserver or Ray gets it.
+WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
 def _init_worker(spec: CampaignSpec) -> None:
     global _SPEC
     _SPEC = spec
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
 def _pool_run(i: int) -> dict[str, Any]:
@@ -159,6 +164,8 @@ def _local(spec: CampaignSpec, todo: list[int], workers: int) -> Iterator[dict[s
     import concurrent.futures as cf
     import multiprocessing as mp
 
+    for key, value in WORKER_ENV.items():
+        os.environ.setdefault(key, value)  # before the forkserver starts
     with cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("forkserver"),
                                 initializer=_init_worker, initargs=(spec,)) as pool:
         pending: set[cf.Future] = set()
@@ -188,7 +195,8 @@ def _ray(spec: CampaignSpec, todo: list[int], workers: int, address: str | None
     started = not ray.is_initialized()
     if started:
         kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
-                                  "logging_level": "ERROR", "configure_logging": False}
+                                  "logging_level": "ERROR", "configure_logging": False,
+                                  "runtime_env": {"env_vars": dict(WORKER_ENV)}}
         if address:
             kwargs["address"] = address
         else:
