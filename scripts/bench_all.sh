@@ -15,3 +15,6 @@ $RZ bench envelope --out "$out/envelope"
 $RZ bench fly --out "$out/fly"
 $RZ bench airframe --out "$out/airframe"
 $RZ bench replan --out "$out/replan"
+$RZ bench suite --cases 100 --nlp --nlp-max-n 5 --out "$out/suite"   # --nlp needs the bench extra
+$RZ bench campaign --out "$out/campaign"
+# with an ArduPlane SITL build: RENDEZVOUS_ARDUPLANE=/path/to/arduplane $RZ bench arduplane --out "$out/arduplane"
