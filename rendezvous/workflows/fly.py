@@ -2,22 +2,24 @@
 
 `fly(scenario, out, plan=None, ...)` proves a plan the way it will be flown:
 1. plans the scenario (`rendezvous.workflows.plan.run_plan`, iteration table on stderr) or takes the
-   given plan after checking that it was made for this scenario (`check_plan_matches`) and is
-   exportable (converged unless `force`, within the limits);
+   given plan after checking that it was made for this scenario (`check_plan_matches`); either
+   way the plan must pass its integrity check (`rendezvous.workflows.export.check_exportable`:
+   converged, re-integrated within every constraint) unless `force`, which says why;
 2. builds every UAV's timed mission (`rendezvous.mav.missions.build.build_missions`) and exports them
    (DIR/missions/uavN.plan);
 3. starts the SITL fleet in a child process (`rendezvous.sim.fleetproc.FleetProcess`) with a hold start, so
    every aircraft waits at its planned initial state at t = 0, flying as fast as possible, in
    the scenario's [sim] air unless `wind` / `turbulence` override it (air the plan did not know);
 4. uploads every mission with the upload client used for real autopilots
-(`rendezvous.mav.gcs.upload.upload_all`:
-   pymavlink or MAVSDK, verified by download) and starts them all at one moment;
+   (`rendezvous.mav.gcs.upload.upload_all`: pymavlink or MAVSDK, each vehicle's position checked
+   against its UAV's start first, verified by download) and starts them all at one moment;
 5. flies until every UAV has reported reaching its rendezvous item and the clock is
    `verify.margin_after` seconds past the rendezvous time, or `verify.timeout` seconds later
    than that, showing progress; then stops the fleet (also on errors and Ctrl-C);
 6. computes the report from the flight log and the plan (`rendezvous.sim.report.flight_report`) and writes
    plan.json (+ plan.png), missions/, flight.csv, report.json and flight.png.
-Everything is written into a temporary folder beside DIR and moved into place at the end, so an
+DIR is checked before any work. Everything is written into a temporary folder beside DIR and
+moved into place at the end (an existing missions/ folder is merged, the user's files kept), so an
 error or Ctrl-C leaves nothing half-written. Failures that are not the user's input raise
 `FlyError`; bad input raises `rendezvous.infra.errors.InputError` (`PlanError`).
 """
