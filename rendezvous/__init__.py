@@ -6,7 +6,8 @@
     missions = rz.build_missions(plan)            # UAV id -> TimedMission (MAVLink items)
     rz.write_missions(plan, missions, "out/missions", "qgc")
     result = rz.fly(scenario, "out/flight", plan=plan)   # SITL closed loop, report.json
-    print(result.report.passed, result.report.arrival_spread_s)
+    report = rz.Report.from_json(result.report)          # report.json as a typed object
+    print(result.passed, report.arrival_spread_s)
 
 Names are imported on first use, so `import rendezvous` stays light.
 """

@@ -33,7 +33,9 @@ def assemble(root: Path, target: Path) -> None:
 
 def lint(tree: Path, config: Path, capture: bool = False) -> subprocess.CompletedProcess:
     """Run lint-imports with `config` on an assembled `tree` (see `assemble`)."""
-    command = [str(Path(sys.executable).with_name("lint-imports")), str(config), "--no-cache"]
+    lint = Path(sys.executable).with_name("lint-imports")
+    found = lint if lint.exists() else (shutil.which("lint-imports") or lint)
+    command = [str(found), str(config), "--no-cache"]
     return subprocess.run(command, cwd=tree, env={**os.environ, "PYTHONPATH": str(tree)},
                           capture_output=capture, text=True)
 

@@ -58,7 +58,11 @@ class ExpectedStart:
         st = starts[uav]
         lat, lon, alt = local_to_geodetic(st[0], st[1], st[2], origin)
         v = s.verify  # type: ignore[attr-defined]
-        return cls(uav=uav, lat=float(lat), lon=float(lon), alt_amsl=float(alt), course=float(st[4]),
+        wind = getattr(s, "wind", (0.0, 0.0)) or (0.0, 0.0)
+        vn = st[3] * math.cos(st[5]) * math.cos(st[4]) + wind[0]  # the ground track a GPS reports
+        ve = st[3] * math.cos(st[5]) * math.sin(st[4]) + wind[1]
+        return cls(uav=uav, lat=float(lat), lon=float(lon), alt_amsl=float(alt),
+                   course=float(math.atan2(ve, vn)),
                    position_tolerance=v.start_position, altitude_tolerance=v.start_altitude,
                    course_tolerance=v.start_course, origin=origin,
                    others=tuple((u, float(x[0]), float(x[1])) for u, x in starts.items()))

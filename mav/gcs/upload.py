@@ -265,13 +265,14 @@ def _run_vehicle(job: UploadJob, session: Any, report: VehicleReport, *, autopil
             report.stage = "done"
             report.ok = True
             return
+        if job.expected is not None:  # before arming: a vehicle in the wrong place is not armed
+            report.stage = "position"
+            _check_position(session, job, "before the start")
         report.stage = "arm"
         if not session.is_armed():
             session.arm(arm_timeout)
             report.armed_by_us = True
         report.stage = "start"
-        if job.expected is not None:
-            _check_position(session, job, "before the start")
         session.set_current(_first_item(ap, missions.mission))
         report.progress = "ready to start"
         at_gate = True

@@ -351,12 +351,10 @@ def build_missions(plan: Plan, options: MissionOptions | None = None) -> dict[in
         return missions
     every_node = replace(o, max_error=None)
     for _ in range(len(missions)):
-        faults = simplification_faults(plan, missions)
+        faults = simplification_faults(plan, missions)  # only UAVs that are still simplified
         if not faults:
             break
         for uav, why in faults.items():
-            if missions[uav].options.max_error is None:
-                continue
             missions[uav] = replace(timed_mission(plan, uav, every_node), unsimplified=why)
     return missions
 
@@ -385,7 +383,8 @@ def simplification_faults(plan: Plan, missions: dict[int, TimedMission]) -> dict
         clr = np.linalg.norm(p[:, :, :2] - np.array(ob.center), axis=-1) - ob.radius
         for i in range(len(trs)):
             m = int(np.argmin(clr[i]))
-            if clr[i, m] < margin - SIMPLIFICATION_TOLERANCE and trs[i].id not in out:
+            if (clr[i, m] < margin - SIMPLIFICATION_TOLERANCE and trs[i].id not in out
+                    and missions[trs[i].id].options.max_error is not None):
                 out[trs[i].id] = (f"the simplified path comes {clr[i, m]:.1f} m from obstacle {o_index + 1} "
                                   f"at t = {t[m]:.1f} s (margin {margin:g} m)")
     need = required_separation(s, tuple(tr.point - 1 for tr in trs))

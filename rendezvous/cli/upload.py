@@ -185,7 +185,7 @@ def cmd_upload(args: argparse.Namespace) -> int:
     from rendezvous.infra.progress import Progress
     from rendezvous.mav.gcs.upload import Missions, UploadJob, upload_all
     from rendezvous.mav.gcs.vehicles import VehiclesError, load_vehicles
-    from rendezvous.mav.missions.build import MissionOptions, timed_mission
+    from rendezvous.mav.missions.build import MissionOptions, build_missions, timed_mission
     from rendezvous.mav.missions.fence import fence_items
     from rendezvous.workflows.export import load_exportable_plan
 
@@ -203,21 +203,21 @@ def cmd_upload(args: argparse.Namespace) -> int:
         timed_mission(plan, plan.trajectories[0].id, replace(base, autopilot=args.autopilot or "generic"))
     except ValueError as exc:
         raise PlanError(path, "uavs", str(exc)) from None
-    cache: dict[tuple[int, str, Any], Any] = {}
+    cache: dict[tuple[str, Any], Any] = {}  # (flavour, airspeed band) -> every UAV's missions
     lock = threading.Lock()
     px4 = _px4_rules(args, plan, vehicles, signing) if getattr(args, "px4_landing", None) else {}
 
     def builder(uav: int) -> Any:
         def build(facts: Any) -> Missions:
-            key = (uav, facts.autopilot, facts.airspeed_band)
+            key = (facts.autopilot, facts.airspeed_band)
             with lock:
-                if key not in cache:
+                if key not in cache:  # the whole plan at once: --max-error keeps every margin
                     options = replace(base, autopilot=facts.autopilot, airspeed_band=facts.airspeed_band)
-                    items = timed_mission(plan, uav, options).items
-                    if facts.autopilot == "px4" and uav in px4:
-                        items = px4[uav](items)
-                    cache[key] = items
-                return Missions(mission=cache[key], fence=fence)
+                    cache[key] = build_missions(plan, options)
+            items = cache[key][uav].items
+            if facts.autopilot == "px4" and uav in px4:
+                items = px4[uav](items)
+            return Missions(mission=items, fence=fence)
         return build
 
     from rendezvous.mav.gcs.position import ExpectedStart

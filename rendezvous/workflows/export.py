@@ -84,7 +84,7 @@ def export_plan(plan: Any, out_dir: str | Path, fmt: str = "qgc", autopilot: str
 
     mission_format(fmt)  # ValueError naming the formats
     check_output_dir(out_dir, "export folder")
-    check_exportable(plan, force, source)
+    check_exportable(plan, force, source)  # with force, its reasons are the caller's to say
     opts = replace(options or MissionOptions(), autopilot=autopilot, altitude=altitude,
                    max_error=max_error)
     missions = build_missions(plan, opts)

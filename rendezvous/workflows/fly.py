@@ -150,8 +150,6 @@ def check_plan_matches(plan: Plan, scenario: Scenario, source: str | Path | None
 
 def _say(options: FlyOptions, text: str) -> None:
     if not options.quiet:
-        import sys
-
         print(text, file=sys.stderr, flush=True)
 
 

@@ -55,3 +55,22 @@ def test_swapped_connections_are_caught_before_any_upload(plan_path, tmp_path, r
         code, out, err = run_cli("upload", path, "--vehicles", right, "--force", "--quiet")
         assert code == 0, err
         assert all(len(ep.missions.items()) > 0 for ep in fleet.endpoints)
+
+
+def test_the_public_upload_checks_positions_too(plan_path, tmp_path):
+    import rendezvous as rz
+
+    plan, _ = plan_path
+    with fleet_at_starts(plan) as fleet:
+        entries = [(u, ep.connection, ep.system_id) for u, ep in zip(fleet.uav_ids, fleet.endpoints,
+                                                                     strict=True)]
+        entries[2], entries[3] = (3, entries[3][1], entries[3][2]), (4, entries[2][1], entries[2][2])
+        swapped = tmp_path / "swapped.toml"
+        swapped.write_text(vehicles_toml(entries))
+        reports = rz.upload(plan, swapped, force=True, discovery_timeout=5.0)
+        assert not any(r.ok for r in reports)
+        assert any("UAV 4's start" in r.error for r in reports if r.uav == 3)
+        assert all(len(ep.missions.items()) == 0 for ep in fleet.endpoints)
+        right = tmp_path / "vehicles.toml"
+        right.write_text(fleet.vehicles_toml())
+        assert all(r.ok for r in rz.upload(plan, right, force=True, discovery_timeout=5.0))

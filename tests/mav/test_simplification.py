@@ -46,5 +46,6 @@ def test_the_check_sees_a_cut_corner(v_plan):
     for u, m in missions.items():
         planned = [w for w in build_missions(v_plan)[u].planned if w.node is None or w.node % 10 == 0
                    or w.node == v_plan.scenario.intervals]
-        crude[u] = replace(m, planned=[PlannedWaypoint(w.seq, w.t, w.node, w.kind) for w in planned])
+        crude[u] = replace(m, planned=[PlannedWaypoint(w.seq, w.t, w.node, w.kind) for w in planned],
+                           options=replace(m.options, max_error=60.0))
     assert simplification_faults(v_plan, crude)
