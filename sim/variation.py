@@ -52,13 +52,16 @@ def drag_variant(airframe: str, factor: float) -> Path:
     term = (f'<function name="{DRAG_TERM}"><product><value>{factor:.6f}</value><sum>{props}'
             f"</sum></product></function>\n")
     variant = text[:m.end(1)] + term + text[m.end(1):]
-    key = hashlib.sha1(variant.encode()).hexdigest()[:12]
+    # the key names the source folder too: the variant's other files are links into it
+    key = hashlib.sha1(variant.encode() + str(src.resolve()).encode()).hexdigest()[:12]
     root = Path(tempfile.gettempdir()) / f"rendezvous-airframes-{os.getuid()}" / f"{airframe}-{key}"
     model = root / airframe
-    if not (model / f"{airframe}.xml").is_file():
+    if not (model / f"{airframe}.xml").is_file() or any(not p.exists() for p in model.iterdir()):
         model.mkdir(parents=True, exist_ok=True)
         for entry in src.iterdir():
             link = model / entry.name
+            if link.is_symlink() and not link.exists():
+                link.unlink()  # into a folder that is gone
             if entry.name != f"{airframe}.xml" and not link.exists():
                 try:
                     link.symlink_to(entry)
