@@ -101,14 +101,24 @@ def _structure_faults(plan: Plan) -> list[Fault]:
     return []
 
 
+def start_offset(s0: np.ndarray, want: np.ndarray) -> float | None:
+    """The distance (m) between a trajectory's first state `s0` and the UAV's initial state `want`
+    when they differ by more than `START_TOLERANCE` in position, speed, course or flight-path
+    angle; None when they agree."""
+    dist = float(np.linalg.norm(s0[:3] - want[:3]))
+    dchi = abs(math.remainder(s0[4] - want[4], 2 * math.pi))
+    if (dist > START_TOLERANCE["position"] or abs(s0[3] - want[3]) > START_TOLERANCE["speed"]
+            or dchi > START_TOLERANCE["angle"] or abs(s0[5] - want[5]) > START_TOLERANCE["angle"]):
+        return dist
+    return None
+
+
 def _start_faults(plan: Plan, trs: list) -> list[Fault]:
     out = []
     for u, tr in zip(plan.scenario.uavs, trs, strict=True):
         s0, want = tr.states[0], u.state
-        dist = float(np.linalg.norm(s0[:3] - want[:3]))
-        dchi = abs(math.remainder(s0[4] - want[4], 2 * math.pi))
-        if (dist > START_TOLERANCE["position"] or abs(s0[3] - want[3]) > START_TOLERANCE["speed"]
-                or dchi > START_TOLERANCE["angle"] or abs(s0[5] - want[5]) > START_TOLERANCE["angle"]):
+        dist = start_offset(s0, want)
+        if dist is not None:
             out.append(Fault("start", f"UAV {u.id}: the trajectory starts {dist:.1f} m from the UAV's "
                                       f"initial state in the scenario (speed {s0[3]:.2f} vs {want[3]:.2f} "
                                       f"m/s, course {math.degrees(s0[4]):.1f} vs "

@@ -223,7 +223,7 @@ def _run_vehicle(job: UploadJob, session: Any, report: VehicleReport, *, autopil
                  start: bool, gate: StartGate | None, discovery_timeout: float, arm_timeout: float,
                  attempts: int, checked: StartGate | None = None) -> None:
     at_gate = False
-    arrived = [False]  # at the `checked` gate (every vehicle where its plan starts) before any upload
+    arrived = False  # at the `checked` gate (every vehicle where its plan starts) before any upload
     try:
         report.stage = "connect"
         t0 = time.monotonic()
@@ -235,7 +235,7 @@ def _run_vehicle(job: UploadJob, session: Any, report: VehicleReport, *, autopil
             report.stage = "position"
             _check_position(session, job, "before the upload")
         if checked is not None:
-            arrived[0] = True
+            arrived = True
             if checked.arrive(True, report.label) is None:
                 report.stage = "position"
                 report.error = ("not uploaded: " + ", ".join(checked.failed) + " failed before the upload"
@@ -298,7 +298,7 @@ def _run_vehicle(job: UploadJob, session: Any, report: VehicleReport, *, autopil
     except Exception as exc:  # reported per vehicle; the others go on
         report.error = str(exc) or type(exc).__name__
         report.progress = f"failed ({report.stage})"
-        if checked is not None and not arrived[0]:
+        if checked is not None and not arrived:
             checked.arrive(False, report.label)
         if gate is not None and not at_gate:
             gate.arrive(False, report.label)

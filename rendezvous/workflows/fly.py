@@ -36,15 +36,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from rendezvous.infra.errors import InputError, PlanError
 from rendezvous.infra.output import OutputError, check_output_dir
+from rendezvous.planner.integrity import start_offset
 from rendezvous.planner.plan_io import Plan
 from rendezvous.planner.scenario import Scenario
 
 MISSION_FORMAT = "qgc"  # the exported missions: DIR/missions/uavN.plan
-START_TOLERANCE = {"position": 1.0, "speed": 0.1, "angle": math.radians(0.5)}  # plan vs scenario
 IGNORED_SECTIONS = ("sim", "verify")  # flight-only settings: a plan may be flown under others
 OUTPUTS = ("plan.json", "plan.png", "missions", "flight.csv", "report.json", "flight.png")
 
@@ -133,10 +131,8 @@ def check_plan_matches(plan: Plan, scenario: Scenario, source: str | Path | None
     for n, tr in enumerate(plan.trajectories):
         u = scenario.uavs[scenario.uav_index(tr.id)]
         s0, want = tr.states[0], u.state
-        dist = float(np.linalg.norm(s0[:3] - want[:3]))
-        dchi = abs(math.remainder(s0[4] - want[4], 2 * math.pi))
-        if (dist > START_TOLERANCE["position"] or abs(s0[3] - want[3]) > START_TOLERANCE["speed"]
-                or dchi > START_TOLERANCE["angle"] or abs(s0[5] - want[5]) > START_TOLERANCE["angle"]):
+        dist = start_offset(s0, want)
+        if dist is not None:
             warnings.append(f"{src}: uavs[{n}]: UAV {tr.id}'s trajectory does not start at its initial "
                             f"state in the scenario ({dist:.1f} m away, speed {s0[3]:.2f} vs "
                             f"{want[3]:.2f} m/s, course {math.degrees(s0[4]):.1f} vs "

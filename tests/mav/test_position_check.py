@@ -37,14 +37,19 @@ def fleet_at_starts(plan):
     return StandaloneFleet(endpoints, [u.id for u in s.uavs], max_seconds=60)
 
 
+def swapped_file(fleet, path, a, b):
+    """A vehicles file of `fleet` with UAVs a and b given each other's connection."""
+    entries = {u: (u, ep.connection, ep.system_id) for u, ep in zip(fleet.uav_ids, fleet.endpoints,
+                                                                     strict=True)}
+    entries[a], entries[b] = (a, *entries[b][1:]), (b, *entries[a][1:])
+    path.write_text(vehicles_toml(list(entries.values())))
+    return path
+
+
 def test_swapped_connections_are_caught_before_any_upload(plan_path, tmp_path, run_cli):
     plan, path = plan_path
     with fleet_at_starts(plan) as fleet:
-        entries = [(u, ep.connection, ep.system_id) for u, ep in zip(fleet.uav_ids, fleet.endpoints,
-                                                                     strict=True)]
-        entries[0], entries[1] = (1, entries[1][1], entries[1][2]), (2, entries[0][1], entries[0][2])
-        swapped = tmp_path / "swapped.toml"
-        swapped.write_text(vehicles_toml(entries))
+        swapped = swapped_file(fleet, tmp_path / "swapped.toml", 1, 2)
         code, out, err = run_cli("upload", path, "--vehicles", swapped, "--force", "--start", "--quiet")
         assert code == 1
         assert "UAV 1:" in err and "UAV 2's start" in err and "swapped" in err
@@ -62,11 +67,7 @@ def test_the_public_upload_checks_positions_too(plan_path, tmp_path):
 
     plan, _ = plan_path
     with fleet_at_starts(plan) as fleet:
-        entries = [(u, ep.connection, ep.system_id) for u, ep in zip(fleet.uav_ids, fleet.endpoints,
-                                                                     strict=True)]
-        entries[2], entries[3] = (3, entries[3][1], entries[3][2]), (4, entries[2][1], entries[2][2])
-        swapped = tmp_path / "swapped.toml"
-        swapped.write_text(vehicles_toml(entries))
+        swapped = swapped_file(fleet, tmp_path / "swapped.toml", 3, 4)
         reports = rz.upload(plan, swapped, force=True, discovery_timeout=5.0)
         assert not any(r.ok for r in reports)
         assert any("UAV 4's start" in r.error for r in reports if r.uav == 3)
