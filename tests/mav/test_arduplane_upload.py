@@ -63,6 +63,10 @@ def test_upload_to_arduplane_verifies_with_and_without_fence(tmp_path, run_cli):
         vehicles = tmp_path / "vehicles.toml"
         vehicles.write_text(vehicles_toml([(UAV, inst.connection, UAV)]))
 
+        # a real ArduPlane reports where it is: on the ground at home, not at UAV 3's planned start
+        code, out, err = run_cli("upload", tmp_path / "plan.json", "--vehicles", vehicles, "--force",
+                                 "--quiet")
+        assert code == 1 and f"UAV {UAV}:" in err and f"from UAV {UAV}'s planned start" in err, err
         code, out, err = run_cli(*UPLOAD, tmp_path / "plan.json", "--vehicles", vehicles, "--force",
                                  "--quiet")
         assert code == 0, err
