@@ -127,36 +127,79 @@ def foh_flow(s0: np.ndarray, u0: np.ndarray, u1: np.ndarray, h: float, substeps:
     return x, P, Qm, Qp
 
 
+RK4_STEP = 0.25  # s, the longest RK4 step of `integrate_foh` (its grid is interpolated between)
+
+
+def _rates(x: np.ndarray, u: np.ndarray, wind: np.ndarray | None, out: np.ndarray) -> np.ndarray:
+    """`f` for (n, 6) states and (n, 3) controls, written into `out` (the integrator's inner loop)."""
+    V, chi, gam = x[:, 3], x[:, 4], x[:, 5]
+    cg = np.cos(gam)
+    vcg = V * cg
+    np.multiply(vcg, np.cos(chi), out=out[:, 0])
+    np.multiply(vcg, np.sin(chi), out=out[:, 1])
+    if wind is not None:
+        out[:, 0] += wind[0]
+        out[:, 1] += wind[1]
+    np.multiply(V, np.sin(gam), out=out[:, 2])
+    out[:, 3] = u[:, 0]
+    np.divide(u[:, 1], vcg, out=out[:, 4])
+    np.divide(u[:, 2], V, out=out[:, 5])
+    return out
+
+
 def integrate_foh(s0: np.ndarray, controls: np.ndarray, t: np.ndarray, dt: float,
                   wind: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Fine RK4 integration of one or many trajectories from their node controls.
+    """Fine integration of one or many trajectories from their node controls.
 
     s0 (..., 6), controls (..., K+1, 3) at node times t (K+1,), held linear between nodes. Returns
-    (times (M,), states (..., M, 6)) on a grid of step <= dt that contains every node time.
+    (times (M,), states (..., M, 6)) on a grid of step <= dt that contains every node time. The
+    flow is RK4 on steps of at most max(dt, RK4_STEP) that end on the nodes and on grid points; the
+    grid points between are the cubic Hermite interpolant of the steps' ends (the RK4 dense
+    output, exact for the quadratic speed profile).
     """
+    t = np.asarray(t, dtype=float)
     h = np.diff(t)
-    n_sub = np.maximum(1, np.ceil(h / dt - 1e-9).astype(int))
+    n_sub = np.maximum(1, np.ceil(h / dt - 1e-9).astype(int))  # grid steps per interval
+    per = max(1, int(np.floor(max(dt, RK4_STEP) / dt + 1e-9)))  # grid steps per RK4 step
     total = int(n_sub.sum()) + 1
-    x = np.array(s0, dtype=float)
-    states = np.empty(x.shape[:-1] + (total, 6))
+    x0 = np.array(s0, dtype=float)
+    lead = x0.shape[:-1]
+    x = x0.reshape(-1, 6).copy()
+    u_all = np.asarray(controls, dtype=float).reshape(-1, len(t), 3)
+    n = x.shape[0]
+    w = None if wind is None else np.asarray(wind, dtype=float)
+    states = np.empty((n, total, 6))
     times = np.empty(total)
-    states[..., 0, :] = x
+    states[:, 0] = x
     times[0] = t[0]
-    m = 1
+    k1, k2, k3, k4 = (np.empty((n, 6)) for _ in range(4))
+    _rates(x, u_all[:, 0], w, k1)
+    m = 0  # grid index of x
     for k in range(len(h)):
-        n = int(n_sub[k])
-        sub = h[k] / n
-        u0 = controls[..., k, :]
-        du = (controls[..., k + 1, :] - u0) / n
-        for j in range(n):
-            ua, ub = u0 + j * du, u0 + (j + 1) * du
+        sub = h[k] / n_sub[k]
+        u0, u1 = u_all[:, k], u_all[:, k + 1]
+        j = 0
+        while j < n_sub[k]:
+            steps = min(per, int(n_sub[k]) - j)
+            H = sub * steps
+            lam_a, lam_b = j / n_sub[k], (j + steps) / n_sub[k]
+            ua = u0 + lam_a * (u1 - u0)
+            ub = u0 + lam_b * (u1 - u0)
             um = 0.5 * (ua + ub)
-            k1 = f(x, ua, wind)
-            k2 = f(x + 0.5 * sub * k1, um, wind)
-            k3 = f(x + 0.5 * sub * k2, um, wind)
-            k4 = f(x + sub * k3, ub, wind)
-            x = x + sub / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-            states[..., m, :] = x
-            times[m] = t[k] + sub * (j + 1)
-            m += 1
-    return times, states
+            _rates(x + 0.5 * H * k1, um, w, k2)
+            _rates(x + 0.5 * H * k2, um, w, k3)
+            _rates(x + H * k3, ub, w, k4)
+            x_new = x + H / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            f_new = _rates(x_new, ub, w, np.empty((n, 6)))
+            if steps > 1:  # cubic Hermite between (x, k1) and (x_new, f_new)
+                s = (np.arange(1, steps) / steps)[None, :, None]
+                h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
+                h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
+                states[:, m + 1:m + steps] = (h00 * x[:, None] + h10 * H * k1[:, None]
+                                              + h01 * x_new[:, None] + h11 * H * f_new[:, None])
+            states[:, m + steps] = x_new
+            times[m + 1:m + steps + 1] = t[k] + sub * np.arange(j + 1, j + steps + 1)
+            x, k1 = x_new, f_new
+            m += steps
+            j += steps
+    return times, states.reshape(lead + (total, 6))

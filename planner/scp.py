@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from rendezvous.planner.kernel.active_set import ActiveSet
 from rendezvous.planner.kernel.clearance import Clearance
 from rendezvous.planner.kernel.evaluation import summarize
 from rendezvous.planner.kernel.trust import TRUST_RULES, StepMeasure, make_trust_rule
@@ -54,6 +55,7 @@ class ScpOptions:
     phase1_obstacles: bool = False  # True: obstacles already in phase 1, only separation waits
     phase2_trust_scale: float = 0.25  # phase 2 restarts at L0 times this (the paper: 1)
     shrink: float = 0.6  # trust-region factor of the "paper" rule (the paper: 0.5)
+    step_relative: float = 0.0  # "paper" rule: > 0 shrinks from min(L, this x the step taken)
     solver: str = "clarabel"
 
 
@@ -71,6 +73,7 @@ class ScpState:
     soft_streak: int = 0  # consecutive iterations that needed the soft (penalized) form
     solve_time: float = 0.0
     history: list[dict[str, Any]] = field(default_factory=list)
+    active: ActiveSet | None = None  # every avoidance row used in this phase (the layout kept)
 
 
 @dataclass(frozen=True)
@@ -120,7 +123,7 @@ def solve_scp(tr: Transcription, initial: Nominal, options: ScpOptions | None = 
     """Run Algorithm 1 from `initial` with the margins `clearance` (none by default) and return
     the last accepted trajectory with a status and the margins it ended with."""
     o = options or ScpOptions()
-    rule = make_trust_rule(o.trust_rule, o.shrink)
+    rule = make_trust_rule(o.trust_rule, o.shrink, o.step_relative)
     backend = backend or make_backend(o.solver)
     soft_tr: Transcription | None = None
     soft_backend: Backend | None = None
@@ -134,7 +137,7 @@ def solve_scp(tr: Transcription, initial: Nominal, options: ScpOptions | None = 
     status = ScpStatus.MAX_ITERATIONS
 
     def next_phase() -> None:
-        st.phase, st.phase_iteration = 2, 0
+        st.phase, st.phase_iteration, st.active = 2, 0, None
         st.trust = trust0 * o.phase2_trust_scale
 
     while st.iteration < o.max_iterations:
@@ -154,15 +157,19 @@ def solve_scp(tr: Transcription, initial: Nominal, options: ScpOptions | None = 
             soft_tr = soft_tr or tr.soft_twin()
             form = soft_tr
         res = prog = None
+        active = None
+        if avoid.obstacles or avoid.separation:
+            active = tr.active_avoidance(st.nominal, st.trust, clr)
+            st.active = active.union(st.active)
         if form is tr:
-            prog = tr.program(st.nominal, st.trust, avoid, clr)
+            prog = tr.program(st.nominal, st.trust, avoid, clr, active, keep=st.active)
             res = backend.solve(prog)
             st.solve_time += res.solve_time
         if res is None or (not res.ok and not tr.options.soft):
             soft_tr = soft_tr or tr.soft_twin()
             soft_backend = soft_backend or make_backend(o.solver)
             form = soft_tr
-            prog = soft_tr.program(st.nominal, st.trust, avoid, clr)
+            prog = soft_tr.program(st.nominal, st.trust, avoid, clr, active, keep=st.active)
             res = soft_backend.solve(prog)
             st.solve_time += res.solve_time
         assert prog is not None

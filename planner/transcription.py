@@ -115,18 +115,20 @@ class Transcription:
         return linearize_dynamics(self.problem, self.options, nom)
 
     def program(self, nom: Nominal, trust: np.ndarray, avoid: Avoid,
-                clearance: Clearance | None = None, active: ActiveSet | None = None
-                ) -> ConicProgram:
+                clearance: Clearance | None = None, active: ActiveSet | None = None,
+                keep: ActiveSet | None = None) -> ConicProgram:
         """The convex subproblem around `nom` with trust region `trust` (6,), the avoidance
         half-spaces that `avoid` switches on and the margins `clearance` (none by default).
-        `active`: the rows to include, when already chosen (else `active_avoidance`)."""
+        `active`: the rows to include, when already chosen (else `active_avoidance`); `keep`: a
+        superset whose other rows are laid out empty, to keep the solver's sparsity."""
         clearance = self.no_clearance if clearance is None else clearance
         if not (avoid.obstacles or avoid.separation):
-            active = no_active_set(self.problem)
+            active, keep = no_active_set(self.problem), None
         elif active is None:
             active = self.active_avoidance(nom, trust, clearance)
         return assemble(self.static, self.problem, self.layout, self.options, nom, trust,
-                        active.restricted(avoid), clearance, owner=id(self))
+                        active.restricted(avoid), clearance, owner=id(self),
+                        keep=None if keep is None else keep.union(active).restricted(avoid))
 
     def soft_twin(self) -> Transcription:
         """The soft form of this transcription, with its terminal course turns."""

@@ -2,7 +2,10 @@
 
 Avoidance rows are kept only where the trust region lets a constraint become active (a pair
 closer than R + 2 x the position trust radius, a node closer to an obstacle than its radius plus
-the trust radius), which keeps far-apart UAVs decoupled in the factorization.
+the trust radius), which keeps far-apart UAVs decoupled in the factorization. Within a phase the
+SCP lays out the union of the sets it has used (`ActiveSet.union`), the rows not in the current
+set empty (0 <= 1): the program is the same, and a union that stops growing keeps the solver's
+sparsity, so its workspace is updated in place instead of set up again.
 """
 
 from __future__ import annotations
@@ -35,10 +38,25 @@ class ActiveSet:
         """Equal keys: equal avoidance rows, so equal sparsity."""
         return self.obstacles.tobytes(), self.pairs.tobytes()
 
+    def union(self, other: ActiveSet | None) -> ActiveSet:
+        """The rows of both (sorted, each once): a set that only grows keeps its sparsity."""
+        if other is None:
+            return self
+        return ActiveSet(_rows_union(self.obstacles, other.obstacles),
+                         _rows_union(self.pairs, other.pairs))
+
     def restricted(self, avoid: Avoid) -> ActiveSet:
         """Only the kinds of rows that `avoid` switches on."""
         return ActiveSet(self.obstacles if avoid.obstacles else self.obstacles[:0],
                          self.pairs if avoid.separation else self.pairs[:0])
+
+
+def _rows_union(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    if not len(b):
+        return a
+    if not len(a):
+        return b
+    return np.unique(np.concatenate([a, b]), axis=0)
 
 
 def no_active_set(problem: ProblemData) -> ActiveSet:

@@ -260,10 +260,13 @@ def linearize_dynamics(problem: ProblemData, options: TranscriptionOptions, nom:
 
 def assemble(static: StaticProgram, problem: ProblemData, layout: VariableLayout,
              options: TranscriptionOptions, nom: Nominal, trust: np.ndarray, active: ActiveSet,
-             clearance: Clearance, owner: int = 0) -> ConicProgram:
+             clearance: Clearance, owner: int = 0, keep: ActiveSet | None = None
+             ) -> ConicProgram:
     """The convex subproblem around `nom` with trust region `trust` (6,), the avoidance rows of
     `active` and the margins of `clearance`. `owner` tells programs of different transcriptions
-    apart in the sparsity pattern."""
+    apart in the sparsity pattern. `keep` (a superset of `active`) lays out rows for more
+    entries: those not in `active` get zero coefficients and a right-hand side of 1 (0 <= 1), so
+    the program is the same while its sparsity stays that of `keep`."""
     p, L = problem, layout
     ds, du = L.ds, L.du
     vals = static.values.copy()
@@ -292,7 +295,9 @@ def assemble(static: StaticProgram, problem: ProblemData, layout: VariableLayout
     # avoidance rows (phase 2), appended to the nonnegative block
     arows, acols, avals, ab = [], [], [], []
     base = static.static_rows
-    obs_act, pair_act = active.obstacles, active.pairs
+    obs_act, pair_act = (active if keep is None else keep)
+    obs_on = _member(obs_act, active.obstacles, (p.K1, max(p.n_obs, 1)))
+    pair_on = _member(pair_act, active.pairs, (p.K1,))
     if len(obs_act):
         i, k, o = obs_act.T
         pos = S[i, k, :2]
@@ -305,12 +310,12 @@ def assemble(static: StaticProgram, problem: ProblemData, layout: VariableLayout
         r = base + np.arange(len(obs_act))
         arows += [r, r]
         acols += [L.iS[i, k, 0], L.iS[i, k, 1]]
-        avals += [-n[:, 0] * ds[0], -n[:, 1] * ds[1]]
+        avals += [-n[:, 0] * ds[0] * obs_on, -n[:, 1] * ds[1] * obs_on]
         if L.iEo is not None:
             arows.append(r)
             acols.append(L.iEo[i, k - 1, o])
-            avals.append(np.full(len(r), -AVOID_SLACK_SCALE))
-        ab.append(-rhs)
+            avals.append(-AVOID_SLACK_SCALE * obs_on)
+        ab.append(np.where(obs_on > 0, -rhs, 1.0))
         base += len(obs_act)
     if len(pair_act):
         pi, k = pair_act.T
@@ -323,12 +328,12 @@ def assemble(static: StaticProgram, problem: ProblemData, layout: VariableLayout
         for c in range(3):
             arows += [r, r]
             acols += [L.iS[i, k, c], L.iS[j, k, c]]
-            avals += [-n[:, c] * ds[c], n[:, c] * ds[c]]
+            avals += [-n[:, c] * ds[c] * pair_on, n[:, c] * ds[c] * pair_on]
         if L.iEp is not None:
             arows.append(r)
             acols.append(L.iEp[pi, k - 1])
-            avals.append(np.full(len(r), -AVOID_SLACK_SCALE))
-        ab.append(-need)
+            avals.append(-AVOID_SLACK_SCALE * pair_on)
+        ab.append(np.where(pair_on > 0, -need, 1.0))
         base += len(pair_act)
     n_avoid = base - static.static_rows
     A = sp.csc_matrix((np.concatenate([vals, *avals, static.soc_values]),
@@ -338,7 +343,17 @@ def assemble(static: StaticProgram, problem: ProblemData, layout: VariableLayout
     bb = np.concatenate([b, *ab, static.soc_b])
     return ConicProgram(P=static.P, q=static.q, A=A, b=bb, zero=static.n_zero,
                         nonneg=static.n_static_nonneg + n_avoid, soc=static.soc_dims,
-                        pattern=(owner, *active.key()), active_rows=active.counts)
+                        pattern=(owner, *(active if keep is None else keep).key()),
+                        active_rows=active.counts)
+
+
+def _member(rows: np.ndarray, of: np.ndarray, dims: tuple[int, ...]) -> np.ndarray:
+    """1.0 where an entry of `rows` is one of `of`, else 0.0 (entries are small integer rows)."""
+    if not len(rows):
+        return np.zeros(0)
+    weights = np.cumprod((1,) + dims[::-1])[::-1][-rows.shape[1]:]
+    code = rows @ weights
+    return np.isin(code, of @ weights if len(of) else np.zeros(0, dtype=np.int64)).astype(float)
 
 
 def _energy_rows(static: StaticProgram, p: ProblemData, layout: VariableLayout, S: np.ndarray,

@@ -117,6 +117,26 @@ def test_integrate_foh_lands_on_the_foh_flow_nodes():
     assert np.allclose(times[nodes], t)
     state = s.copy()
     for k in range(10):
-        state = dynamics.foh_flow(state, controls[:, k], controls[:, k + 1], 2.0, 40,
+        state = dynamics.foh_flow(state, controls[:, k], controls[:, k + 1], 2.0, 200,
                                   sensitivities=False)[0]
-        np.testing.assert_allclose(x[:, nodes[k + 1]], state, atol=1e-6)
+        np.testing.assert_allclose(x[:, nodes[k + 1]], state, rtol=1e-6, atol=1e-4)
+
+
+def test_integrate_foh_grid_between_the_steps_is_the_flow():
+    # the grid points between the RK4 steps (interpolated) against a flow stopped on each of them
+    s, _, _ = random_states(2, seed=8)
+    controls = np.random.default_rng(9).normal(0, 0.5, (2, 3, 3))
+    t = np.array([0.0, 2.0, 4.0])
+    times, x = dynamics.integrate_foh(s, controls, t, 0.05)
+    assert np.allclose(np.diff(times), 0.05)
+    fine = np.linspace(0.0, 4.0, 801)
+    _, ref = dynamics.integrate_foh(s, _linear_controls(controls, t, fine), fine, 0.005)
+    np.testing.assert_allclose(x, ref[:, ::10], rtol=1e-6, atol=1e-4)
+
+
+def _linear_controls(controls: np.ndarray, t: np.ndarray, fine: np.ndarray) -> np.ndarray:
+    out = np.empty(controls.shape[:-2] + (len(fine), 3))
+    for i in range(controls.shape[0]):
+        for c in range(3):
+            out[i, :, c] = np.interp(fine, t, controls[i, :, c])
+    return out

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from rendezvous.planner.kernel.active_set import active_avoidance
 from rendezvous.planner.kernel.options import ALL_AVOIDANCE, Avoid, TranscriptionOptions
 
@@ -52,3 +53,34 @@ def test_restricted_keeps_the_kinds_a_phase_asks_for(case):
     assert act.restricted(ALL_AVOIDANCE).key() == act.key()
     obs, pairs = act  # unpacks as (obstacle entries, pair entries)
     assert obs is act.obstacles and pairs is act.pairs
+
+
+def test_a_kept_superset_lays_out_more_rows_and_solves_the_same_program(case):
+    from rendezvous.planner.solvers import ClarabelBackend
+
+    s, tr, nom = case(n=4)
+    tr = tr.soft_twin()  # the fixture's nominal is not a feasible start for the hard form
+    small = tr.active_avoidance(nom, TRUST)
+    wide = tr.active_avoidance(nom, TRUST * 20.0)
+    keep = small.union(wide)
+    assert {tuple(r) for r in keep.pairs} == ({tuple(r) for r in small.pairs}
+                                             | {tuple(r) for r in wide.pairs})
+    assert keep.counts[1] > small.counts[1] and keep.union(small).key() == keep.key()
+    plain = tr.program(nom, TRUST, ALL_AVOIDANCE, active=small)
+    kept = tr.program(nom, TRUST, ALL_AVOIDANCE, active=small, keep=keep)
+    assert kept.A.shape[0] == plain.A.shape[0] + sum(keep.counts) - sum(small.counts)
+    assert kept.pattern != plain.pattern and kept.active_rows == plain.active_rows
+    extra = slice(plain.zero + plain.nonneg, kept.zero + kept.nonneg)
+    assert np.all(kept.b[extra][kept.b[extra] != -0.0] != 0.0)
+    z_plain = ClarabelBackend().solve(plain)
+    z_kept = ClarabelBackend().solve(kept)
+    assert z_plain.ok and z_kept.ok
+    # the same optimum (to the solver's tolerance: the L2 objective has flat valleys)
+    assert tr.linear_merit(z_kept.z) == pytest.approx(tr.linear_merit(z_plain.z), rel=1e-5)
+    np.testing.assert_allclose(tr.unpack(z_kept.z).states, tr.unpack(z_plain.z).states,
+                               atol=0.05)
+    # the same layout for the next nominal: the solver's workspace is updated, not set up again
+    backend = ClarabelBackend()
+    backend.solve(kept)
+    again = tr.program(nom, TRUST * 0.5, ALL_AVOIDANCE, active=small, keep=keep)
+    assert again.pattern == kept.pattern and backend.solve(again).ok
