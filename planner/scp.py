@@ -55,7 +55,6 @@ class ScpOptions:
     phase1_obstacles: bool = False  # True: obstacles already in phase 1, only separation waits
     phase2_trust_scale: float = 0.25  # phase 2 restarts at L0 times this (the paper: 1)
     shrink: float = 0.6  # trust-region factor of the "paper" rule (the paper: 0.5)
-    step_relative: float = 0.0  # "paper" rule: > 0 shrinks from min(L, this x the step taken)
     solver: str = "clarabel"
 
 
@@ -123,7 +122,7 @@ def solve_scp(tr: Transcription, initial: Nominal, options: ScpOptions | None = 
     """Run Algorithm 1 from `initial` with the margins `clearance` (none by default) and return
     the last accepted trajectory with a status and the margins it ended with."""
     o = options or ScpOptions()
-    rule = make_trust_rule(o.trust_rule, o.shrink, o.step_relative)
+    rule = make_trust_rule(o.trust_rule, o.shrink)
     backend = backend or make_backend(o.solver)
     soft_tr: Transcription | None = None
     soft_backend: Backend | None = None

@@ -49,8 +49,7 @@ class TrustRule:
     name: ClassVar[str] = "base"
 
     @classmethod
-    def create(cls, shrink: float, step_relative: float = 0.0
-               ) -> TrustRule:  # pragma: no cover - interface
+    def create(cls, shrink: float) -> TrustRule:  # pragma: no cover - interface
         raise NotImplementedError
 
     def update(self, m: StepMeasure) -> TrustDecision:  # pragma: no cover - interface
@@ -66,17 +65,15 @@ class PaperRule(TrustRule):
     shrink: float = 0.6  # the paper: 0.5
     streak: int = 3  # soft steps in a row after which the case may be infeasible
     streak_shrink: float = 0.3  # then shrink fast so that the next assignment can be tried
-    step_relative: float = 0.0  # > 0: shrink from min(L, this x the step), not from L
 
     @classmethod
-    def create(cls, shrink: float, step_relative: float = 0.0) -> PaperRule:
-        return cls(shrink=shrink, step_relative=step_relative)
+    def create(cls, shrink: float) -> PaperRule:
+        return cls(shrink=shrink)
 
     def update(self, m: StepMeasure) -> TrustDecision:
         trust = m.trust
         if m.slack < 1e-6 * max(1.0, abs(m.merit_model)) or m.rho < 0.0:
-            scale = min(1.0, self.step_relative * m.reach) if self.step_relative > 0 else 1.0
-            trust = trust * self.shrink * max(scale, 0.1)
+            trust = trust * self.shrink
         elif m.soft_streak >= self.streak:
             trust = trust * self.streak_shrink
         return TrustDecision(trust=trust, accept=True)
@@ -97,8 +94,8 @@ class RatioRule(TrustRule):
     grow: float = 2.0
 
     @classmethod
-    def create(cls, shrink: float, step_relative: float = 0.0) -> RatioRule:
-        """`shrink` and `step_relative` are the paper rule's; this rule keeps its own."""
+    def create(cls, shrink: float) -> RatioRule:
+        """`shrink` is the paper rule's factor; this rule keeps its own."""
         return cls()
 
     def update(self, m: StepMeasure) -> TrustDecision:
@@ -116,9 +113,9 @@ class RatioRule(TrustRule):
 TRUST_RULES: dict[str, type[TrustRule]] = {"ratio": RatioRule, "paper": PaperRule}
 
 
-def make_trust_rule(name: str, shrink: float = 0.6, step_relative: float = 0.0) -> TrustRule:
-    """The rule registered as `name`; `shrink` and `step_relative` are the "paper" rule's."""
+def make_trust_rule(name: str, shrink: float = 0.6) -> TrustRule:
+    """The rule registered as `name`; `shrink` is the "paper" rule's factor."""
     try:
-        return TRUST_RULES[name].create(shrink, step_relative)
+        return TRUST_RULES[name].create(shrink)
     except KeyError:
         raise ValueError(f"trust_rule must be one of {tuple(TRUST_RULES)}") from None
