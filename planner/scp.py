@@ -35,6 +35,11 @@ __all__ = ["PAPER_TRUST0", "TABLE_HEADER", "TRUST_RULES", "ScpOptions", "ScpResu
            "ScpStatus", "format_row", "phase_avoidance", "satisfied", "solve_scp", "summarize",
            "violation_summary"]
 
+# Empty avoidance rows kept for an unchanged sparsity: at most this factor over the active ones
+# (plus the slack)
+KEEP_ROWS_FACTOR = 1.25
+KEEP_ROWS_SLACK = 16
+
 # The paper's initial trust region L0 = (2000 m, 2000 m, 200 m, 20 m/s, 2 pi, pi).
 PAPER_TRUST0 = (2000.0, 2000.0, 200.0, 20.0, 2 * np.pi, np.pi)
 
@@ -159,7 +164,7 @@ def solve_scp(tr: Transcription, initial: Nominal, options: ScpOptions | None = 
         active = None
         if avoid.obstacles or avoid.separation:
             active = tr.active_avoidance(st.nominal, st.trust, clr)
-            st.active = active.union(st.active)
+            st.active = _kept_rows(active, st.active)
         if form is tr:
             prog = tr.program(st.nominal, st.trust, avoid, clr, active, keep=st.active)
             res = backend.solve(prog)
@@ -236,6 +241,16 @@ def solve_scp(tr: Transcription, initial: Nominal, options: ScpOptions | None = 
                      iterations=st.history, solve_time=st.solve_time,
                      total_time=time.perf_counter() - t_start, violations=final,
                      clearance=st.clearance)
+
+
+def _kept_rows(active: ActiveSet, kept: ActiveSet | None) -> ActiveSet:
+    """The rows to lay out: the union with those kept so far while it stays close to the active
+    set (the solver's workspace is then updated in place), else the active set alone (empty rows
+    cost fill-in in every factorization: worth a new set-up once the set has shrunk)."""
+    union = active.union(kept)
+    if sum(union.counts) <= KEEP_ROWS_FACTOR * sum(active.counts) + KEEP_ROWS_SLACK:
+        return union
+    return active
 
 
 def _record(st: ScpState, row: dict[str, Any], log: Callable[[dict[str, Any]], None] | None) -> None:

@@ -2,11 +2,11 @@
 
 `build_static` lays out every row that keeps its sparsity for the whole run: initial states (18),
 the dynamics rows (29) with their pattern from Eq. (6), formation terminal equalities (23), state
-bounds (20), control bounds (19), the slacks' signs (soft form), energy-rate rows, the rendezvous
-zone (24) and the L2 objective's epigraph cones. `assemble` fills the numbers of one iteration
-(linearized dynamics, the trust region within the state bounds (33), energy-rate rows) into
-copies of the static values and appends the avoidance half-spaces of the active set (obstacles
-(30), separation (31)); only those change the pattern.
+bounds (20), control bounds (19), the speed bounds at the intervals' midpoints, the slacks' signs
+(soft form), energy-rate rows, the rendezvous zone (24) and the L2 objective's epigraph cones.
+`assemble` fills the numbers of one iteration (linearized dynamics, the trust region within the
+state bounds (33), energy-rate rows) into copies of the static values and appends the avoidance
+half-spaces of the active set (obstacles (30), separation (31)); only those change the pattern.
 """
 
 from __future__ import annotations
@@ -156,6 +156,14 @@ def build_static(problem: ProblemData, layout: VariableLayout, options: Transcri
     coo.add("u_hi", r, L.iU, 1.0)
     r = rows_block("u_lo", N * K1 * 3).reshape(N, K1, 3)
     coo.add("u_lo", r, L.iU, -1.0)
+    # the speed bounds at each interval's midpoint: dV/dt = u1 exactly, so with u1 linear the
+    # airspeed there is V_k + h (3 u1_k + u1_k+1) / 8, linear in the variables
+    cu0, cu1 = 3.0 * p.h / 8.0 * du[0] / ds[3], p.h / 8.0 * du[0] / ds[3]
+    for name, sign in (("v_mid_hi", 1.0), ("v_mid_lo", -1.0)):
+        r = rows_block(name, N * K).reshape(N, K)
+        coo.add(f"{name}_v", r, L.iS[:, :-1, 3], sign)
+        coo.add(f"{name}_u0", r, L.iU[:, :-1, 0], sign * cu0)
+        coo.add(f"{name}_u1", r, L.iU[:, 1:, 0], sign * cu1)
     if soft:
         cols = [L.iVp.ravel(), L.iVm.ravel(), L.iEo.ravel(), L.iEp.ravel()]
         if L.iEe is not None:
@@ -214,6 +222,8 @@ def build_static(problem: ProblemData, layout: VariableLayout, options: Transcri
     b[b_slices["u_hi"]] = np.broadcast_to(np.asarray(lim.u_max) / du, (N, K1, 3)).ravel()
     b[b_slices["u_lo"]] = -np.broadcast_to(np.asarray(lim.u_min) / du, (N, K1, 3)).ravel()
     b[b_slices["term"]] = _terminal_rhs(p, ds).ravel()
+    b[b_slices["v_mid_hi"]] = p.state_hi[3] / ds[3]
+    b[b_slices["v_mid_lo"]] = -p.state_lo[3] / ds[3]
     # objective
     q = np.zeros(L.nz)
     diag = np.zeros(L.nz)

@@ -17,7 +17,7 @@ class TranscriptionOptions:
     avoid_weight: float = 1e3  # penalty per unit of avoidance slack (AVOID_SLACK_SCALE metres)
     energy_weight: float = 1e3  # penalty per unit of energy slack
     active_set: bool = True  # avoidance rows only where the trust region can make them active
-    active_reach_cap: float = 300.0  # m: rows farther than this from binding wait for the next step
+    active_reach_cap: float = 150.0  # m: rows farther than this from binding wait for the next step
     margin_freeze_trust: float = 25.0  # m: below this position trust the chord margins stay fixed
     zone_polygon: int = 0  # 0: the zone as second-order cones; M > 2: an inscribed M-gon (for QPs)
 

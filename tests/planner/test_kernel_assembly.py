@@ -72,3 +72,25 @@ def test_the_soft_form_adds_slack_columns_to_the_same_rows(case):
     p = soft.program(nom, TRUST, ALL_AVOIDANCE)
     assert p.zero == h.zero and p.active_rows == h.active_rows
     assert p.A.shape[1] > h.A.shape[1] and p.nonneg > h.nonneg  # slack columns, slacks >= 0
+
+
+def test_the_midpoint_speed_rows_hold_the_airspeed_between_the_nodes(case):
+    from rendezvous.planner import dynamics
+
+    s, tr, nom = case("paper-v", n=3)
+    prog = tr.program(nom, TRUST, NO_AVOIDANCE)
+    rows = tr.static.b_slices
+    Az = prog.A @ tr.layout.pack(nom)
+    # the row's value is the airspeed at the midpoint of the flow with linear controls
+    mid = np.empty((tr.N, tr.K))
+    for k in range(tr.K):
+        half = dynamics.foh_flow(nom.states[:, k], nom.controls[:, k],
+                                 0.5 * (nom.controls[:, k] + nom.controls[:, k + 1]),
+                                 0.5 * tr.h, 8, sensitivities=False)[0]
+        mid[:, k] = half[:, 3]
+    ds3 = tr.layout.ds[3]
+    np.testing.assert_allclose(Az[rows["v_mid_hi"]].reshape(tr.N, tr.K) * ds3, mid, atol=1e-9)
+    np.testing.assert_allclose(-Az[rows["v_mid_lo"]].reshape(tr.N, tr.K) * ds3, mid, atol=1e-9)
+    lo, hi = s.limits.planning_speed
+    np.testing.assert_allclose(prog.b[rows["v_mid_hi"]] * ds3, hi)
+    np.testing.assert_allclose(-prog.b[rows["v_mid_lo"]] * ds3, lo)
