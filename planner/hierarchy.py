@@ -29,6 +29,7 @@ class PlanOptions:
     low: LowLevelOptions = field(default_factory=LowLevelOptions)
     assignment_solver: str = "hungarian"
     max_assignments: int = 3  # assignments tried, best first
+    fallback_guess: str | None = "dubins"  # tried on the best assignment when the guess fails
     feasibility: bool = True  # refuse what no trajectory can satisfy before solving (exit 2)
 
 
@@ -41,8 +42,9 @@ def _trajectories(scenario: Scenario, low: LowLevelResult) -> list[Trajectory]:
     return out
 
 
-def _attempt(scenario: Scenario, low: LowLevelResult, seconds: float) -> Attempt:
-    return Attempt(rank=low.assignment.rank, assignment=tuple(low.assignment.pairs(scenario)),
+def _attempt(scenario: Scenario, low: LowLevelResult, seconds: float,
+             guess: str | None = None) -> Attempt:
+    return Attempt(guess=guess, rank=low.assignment.rank, assignment=tuple(low.assignment.pairs(scenario)),
                    dubins_total_m=low.assignment.total_length, status=low.status,
                    objective=low.objective, iterations=len(low.iterations), repairs=low.repairs,
                    time_s=seconds, violations=low.scp.violations, fine_check=low.check.summary(),
@@ -67,6 +69,7 @@ def plan(scenario: Scenario, options: PlanOptions | None = None,
     t_assign = time.perf_counter() - t0
     attempts: list[Attempt] = []
     best: LowLevelResult | None = None
+    best_guess = o.low.guess
     t_scp = 0.0
     for a in ranked:
         if say:
@@ -84,9 +87,23 @@ def plan(scenario: Scenario, options: PlanOptions | None = None,
                 f"({seconds:.2f} s)" + ("" if record.diagnosis is None
                                          else ": " + "; ".join(record.diagnosis[:3])))
         if best is None or _better(low, best):
-            best = low
+            best, best_guess = low, o.low.guess
         if low.status is PlanStatus.CONVERGED:
             break
+        if a.rank == 1 and o.fallback_guess not in (None, o.low.guess):
+            # another start for the assignment the cost says is best, before the next ones
+            t1 = time.perf_counter()
+            low = plan_for_assignment(scenario, a, replace(o.low, guess=o.fallback_guess), log=log)
+            seconds = time.perf_counter() - t1
+            t_scp += seconds
+            attempts.append(_attempt(scenario, low, seconds, o.fallback_guess))
+            if say:
+                say(f"  with the {o.fallback_guess} guess: {low.status} after "
+                    f"{len(low.iterations)} iterations ({seconds:.2f} s)")
+            if _better(low, best):
+                best, best_guess = low, o.fallback_guess
+            if low.status is PlanStatus.CONVERGED:
+                break
     assert best is not None
     timing = {"assignment_s": t_assign, "scp_s": t_scp, "solver_s": best.solve_time,
               "total_s": time.perf_counter() - t0}
@@ -96,7 +113,7 @@ def plan(scenario: Scenario, options: PlanOptions | None = None,
         solver=o.low.scp.solver,
         discretization=o.low.transcription.discretization,
         trust_rule=o.low.scp.trust_rule,
-        initial_guess=o.low.guess,
+        initial_guess=best_guess,
         formation_reference=tuple(best.nominal.formation.tolist()),
         course_turns=tuple(tr.course_turns.tolist()),
         planning_separation_m=scenario.planning_separation,

@@ -77,6 +77,7 @@ class Attempt:
     fine_check: FineCheckSummary
     messages: tuple[str, ...]
     diagnosis: tuple[str, ...] | None = None  # what was wrong, when it did not converge
+    guess: str | None = None  # the initial guess, when not the plan's (a fallback)
 
     def to_json(self) -> dict[str, Any]:
         out = {"rank": self.rank, "assignment": [dict(a) for a in self.assignment],
@@ -86,12 +87,14 @@ class Attempt:
                "fine_check": self.fine_check.to_json(), "messages": list(self.messages)}
         if self.diagnosis is not None:
             out["diagnosis"] = list(self.diagnosis)
+        if self.guess is not None:
+            out["guess"] = self.guess
         return out
 
     @classmethod
     def from_json(cls, data: Mapping[str, Any]) -> Attempt:
         """KeyError, TypeError or ValueError when `data` is not this shape."""
-        if not set(data) <= _ATTEMPT_KEYS or not set(data) >= _ATTEMPT_KEYS - {"diagnosis"}:
+        if not set(data) <= _ATTEMPT_KEYS or not set(data) >= _ATTEMPT_KEYS - {"diagnosis", "guess"}:
             raise KeyError(sorted(set(data) ^ _ATTEMPT_KEYS))
         diagnosis = data.get("diagnosis")
         return cls(rank=data["rank"], assignment=tuple(dict(a) for a in data["assignment"]),
@@ -101,11 +104,13 @@ class Attempt:
                    violations=dict(data["violations"]),
                    fine_check=FineCheckSummary.from_json(data["fine_check"]),
                    messages=tuple(_strings(data["messages"])),
-                   diagnosis=None if diagnosis is None else tuple(_strings(diagnosis)))
+                   diagnosis=None if diagnosis is None else tuple(_strings(diagnosis)),
+                   guess=None if data.get("guess") is None else str(data["guess"]))
 
 
 _ATTEMPT_KEYS = {"rank", "assignment", "dubins_total_m", "status", "objective", "iterations",
-                 "repairs", "time_s", "violations", "fine_check", "messages", "diagnosis"}
+                 "repairs", "time_s", "violations", "fine_check", "messages", "diagnosis",
+                 "guess"}
 
 
 def _strings(values: Any) -> list[str]:

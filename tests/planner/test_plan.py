@@ -121,11 +121,21 @@ def test_hierarchy_tries_the_next_assignments_and_says_what_failed(configs):
     p = plan(s, opts)
     assert p.status != "converged"
     attempts = p.info.attempts
-    assert [a.rank for a in attempts] == [1, 2, 3]
+    # the best assignment again from the Dubins guess, then the next assignments
+    assert [a.rank for a in attempts] == [1, 1, 2, 3]
+    assert [a.guess for a in attempts] == [None, "dubins", None, None]
+    assert attempts[0].assignment == attempts[1].assignment
+    attempts = attempts[1:]
     assert len({tuple(d["point"] for d in a.assignment) for a in attempts}) == 3
     totals = [a.dubins_total_m for a in attempts]
     assert totals == sorted(totals)
     assert p.info.diagnosis and all(isinstance(d, str) for d in p.info.diagnosis)
+    data = p.info.attempts[1].to_json()
+    assert data["guess"] == "dubins" and "guess" not in p.info.attempts[0].to_json()
+    assert type(p.info.attempts[1]).from_json(data) == p.info.attempts[1]
+    # without a fallback only the assignments are tried
+    again = plan(s, PlanOptions(low=opts.low, max_assignments=2, fallback_guess=None))
+    assert [a.rank for a in again.info.attempts] == [1, 2]
 
 
 def test_plan_verb_writes_plan_json_and_png(configs, tmp_path, run_cli):
