@@ -3,7 +3,8 @@
 `plan_for_assignment` returns the trajectories of every UAV with an honest status: "converged"
 only when the SCP converged and the re-integrated plan holds every constraint between the nodes
 too (the formation within 3 m, separation and obstacles everywhere). When the fine grid finds a
-dip between two nodes, the margins at those nodes are raised and phase 2 continues from the
+dip between two nodes, the margins at those nodes are raised (an airspeed out of its band between
+nodes brings in the speed bounds at the intervals' midpoints) and phase 2 continues from the
 current plan with a small trust region; the margins pass from each round to the next explicitly.
 """
 
@@ -15,7 +16,7 @@ from typing import Any
 
 import numpy as np
 from rendezvous.planner.assignment import Assignment
-from rendezvous.planner.fine_check import FineCheck, fine_check, repair_margins
+from rendezvous.planner.fine_check import BOUND_TOLERANCE, FineCheck, fine_check, repair_margins
 from rendezvous.planner.guess import initial_guess
 from rendezvous.planner.scenario import Scenario
 from rendezvous.planner.scp import ScpOptions, ScpResult, solve_scp
@@ -78,6 +79,12 @@ def plan_for_assignment(scenario: Scenario, assignment: Assignment,
     while (result.converged and not check.passes(scenario, FORMATION_TOLERANCE)
            and repairs < o.repair_rounds):
         margins, changed = repair_margins(tr, check, result.clearance)
+        if (check.bound_excess.get("speed", 0.0) > BOUND_TOLERANCE["speed"]
+                and not tr.options.midpoint_speed):
+            # the airspeed dips out of its band between nodes: bound it at the midpoints too
+            tr = Transcription(scenario, assignment.points,
+                               replace(tr.options, midpoint_speed=True), course_turns=turns)
+            changed = True
         if not changed:
             break
         repairs += 1

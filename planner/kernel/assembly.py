@@ -159,7 +159,7 @@ def build_static(problem: ProblemData, layout: VariableLayout, options: Transcri
     # the speed bounds at each interval's midpoint: dV/dt = u1 exactly, so with u1 linear the
     # airspeed there is V_k + h (3 u1_k + u1_k+1) / 8, linear in the variables
     cu0, cu1 = 3.0 * p.h / 8.0 * du[0] / ds[3], p.h / 8.0 * du[0] / ds[3]
-    for name, sign in (("v_mid_hi", 1.0), ("v_mid_lo", -1.0)):
+    for name, sign in (("v_mid_hi", 1.0), ("v_mid_lo", -1.0)) if o.midpoint_speed else ():
         r = rows_block(name, N * K).reshape(N, K)
         coo.add(f"{name}_v", r, L.iS[:, :-1, 3], sign)
         coo.add(f"{name}_u0", r, L.iU[:, :-1, 0], sign * cu0)
@@ -222,8 +222,9 @@ def build_static(problem: ProblemData, layout: VariableLayout, options: Transcri
     b[b_slices["u_hi"]] = np.broadcast_to(np.asarray(lim.u_max) / du, (N, K1, 3)).ravel()
     b[b_slices["u_lo"]] = -np.broadcast_to(np.asarray(lim.u_min) / du, (N, K1, 3)).ravel()
     b[b_slices["term"]] = _terminal_rhs(p, ds).ravel()
-    b[b_slices["v_mid_hi"]] = p.state_hi[3] / ds[3]
-    b[b_slices["v_mid_lo"]] = -p.state_lo[3] / ds[3]
+    if o.midpoint_speed:
+        b[b_slices["v_mid_hi"]] = p.state_hi[3] / ds[3]
+        b[b_slices["v_mid_lo"]] = -p.state_lo[3] / ds[3]
     # objective
     q = np.zeros(L.nz)
     diag = np.zeros(L.nz)

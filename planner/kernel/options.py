@@ -18,6 +18,7 @@ class TranscriptionOptions:
     energy_weight: float = 1e3  # penalty per unit of energy slack
     active_set: bool = True  # avoidance rows only where the trust region can make them active
     active_reach_cap: float = 150.0  # m: rows farther than this from binding wait for the next step
+    midpoint_speed: bool = False  # the speed bounds also at each interval's midpoint
     margin_freeze_trust: float = 25.0  # m: below this position trust the chord margins stay fixed
     zone_polygon: int = 0  # 0: the zone as second-order cones; M > 2: an inscribed M-gon (for QPs)
 

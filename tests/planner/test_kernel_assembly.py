@@ -77,8 +77,10 @@ def test_the_soft_form_adds_slack_columns_to_the_same_rows(case):
 def test_the_midpoint_speed_rows_hold_the_airspeed_between_the_nodes(case):
     from rendezvous.planner import dynamics
 
-    s, tr, nom = case("paper-v", n=3)
+    s, tr, nom = case("paper-v", n=3, midpoint_speed=True)
     prog = tr.program(nom, TRUST, NO_AVOIDANCE)
+    plain = case("paper-v", n=3)[1].program(nom, TRUST, NO_AVOIDANCE)
+    assert prog.nonneg == plain.nonneg + 2 * tr.N * tr.K  # a lower and an upper row each
     rows = tr.static.b_slices
     Az = prog.A @ tr.layout.pack(nom)
     # the row's value is the airspeed at the midpoint of the flow with linear controls

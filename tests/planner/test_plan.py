@@ -105,6 +105,23 @@ def test_paper_and_j3cub_cases_converge_and_hold_between_the_nodes(configs, name
         assert np.all(tr.gamma >= lim.flight_path_angle[0] - 1e-4)
 
 
+def test_an_airspeed_dip_between_the_nodes_brings_in_the_midpoint_speed_bounds():
+    from rendezvous.planner.fine_check import BOUND_TOLERANCE
+
+    from rendezvous.testing.generate import suite_case
+
+    # a slow two-UAV column that rides its minimum speed: the quadratic airspeed between the
+    # nodes dips below the band until the bound holds at the midpoints too
+    s = suite_case(62, 0).scenario
+    dipping = plan(s, PlanOptions(low=LowLevelOptions(repair_rounds=0), fallback_guess=None))
+    assert dipping.status == "fine_check_failed"
+    assert dipping.info.fine_check.bound_excess["speed"] > BOUND_TOLERANCE["speed"]
+    p = plan(s)
+    assert p.status == "converged"
+    assert p.info.fine_check.bound_excess["speed"] <= BOUND_TOLERANCE["speed"]
+    assert any("speed limit exceeded" in m for m in p.info.attempts[0].messages)
+
+
 def test_course_is_held_modulo_two_pi(configs):
     s = load_scenario(configs / "paper-v.toml")
     p = plan(s)
