@@ -262,8 +262,7 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
                         m, t_off = active[u]
                         seq = next(w.seq for w in m.planned
                                    if w.node is not None and abs(w.t + t_off - fleet.t) < 1e-6)
-                        by_id[u].on_mission_changed(0, m.items, fleet.t)
-                        by_id[u].on_mission_start(seq, seq, fleet.t)
+                        hand_over(by_id[u], m.items, seq, fleet.t)
 
                     taken, refused = [], []
                     for u in changed:
@@ -271,8 +270,8 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
                         if u in o.refuse:
                             refused.append(u)
                             continue
-                        v.on_mission_changed(0, new_missions[u].items, fleet.t)
-                        if v.on_mission_start(0, 0, fleet.t) == 0:
+                        if hand_over(v, new_missions[u].items, first_seq(new_missions[u]),
+                                     fleet.t) == 0:
                             taken.append(u)
                         else:
                             refused.append(u)
@@ -350,6 +349,21 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
         plot_replans(report, out / "replans.png")
     return ReplanFlight(out=out, plan=first, final_plan=current, report=report, log=log,
                         replans=replans)
+
+
+def first_seq(mission: Any) -> int:
+    """The NAV item of a mission at its first plan node (where a handed-over mission starts)."""
+    return next(w.seq for w in mission.planned if w.node is not None)
+
+
+def hand_over(vehicle: Any, items: list[Any], seq: int, now: float) -> int:
+    """Give a flying vehicle `items` and start them at item `seq` (its time is now); the MAV_RESULT.
+
+    A vehicle flying AUTO carries on with a new mission from its current item number (as
+    ArduPlane does), which in another mission is another time: the start at `seq` sets the
+    clock of the new mission."""
+    vehicle.on_mission_changed(0, items, now)
+    return int(vehicle.on_mission_start(seq, seq, now))
 
 
 def settled(o: ReplanLoopOptions, estimates: list[tuple[float, float, float, float]]) -> bool:
