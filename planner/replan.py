@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 from rendezvous.planner.assignment import Assignment, cost_matrix, solve_hungarian, turning_radii
 from rendezvous.planner.dynamics import integrate_foh
-from rendezvous.planner.fine_check import fine_check, repair_margins
+from rendezvous.planner.fine_check import FineCheck, fine_check, repair_margins
 from rendezvous.planner.lowlevel import FORMATION_TOLERANCE, LowLevelOptions, plan_for_assignment
 from rendezvous.planner.plan_info import PlanInfo
 from rendezvous.planner.plan_io import Plan, Trajectory
@@ -52,22 +52,37 @@ class ReplanOptions:
     min_intervals: int = 3  # fewer remaining intervals than this: too late to replan
     # initial trust region (x, y, h, V, chi, gamma): small in position (the warm start is close),
     # room in speed and angles for the terminal conditions the new wind moves
-    trust0: tuple[float, ...] = (80.0, 80.0, 20.0, 4.0, 0.4, 0.08)
-    max_iterations: int = 10
+    trust0: tuple[float, ...] = (250.0, 250.0, 40.0, 8.0, 0.8, 0.1)
+    max_iterations: int = 8
     # (34)'s step tolerance: the replan stops at the first iterate that meets every constraint
     # with a step below this (the old plan is close to optimal already; feasibility matters)
     eps: tuple[float, ...] = (20.0, 20.0, 5.0, 1.0, 0.03, 0.02)
     repair_rounds: int = 1
-    fine_dt: float = 0.1  # s, the fine-grid check's step
-    transcription: TranscriptionOptions = field(default_factory=TranscriptionOptions)
+    fine_dt: float = 0.25  # s, the fine-grid check's step (RK4 on these dynamics: exact to mm)
+    # the subproblem: the penalized (soft) form from the first step (the hard one is mostly
+    # infeasible from a warm start in a new wind, and finding that out costs a whole solve), the
+    # energy objective (a QP: fewer steps than the L2 one to a consistent plan here), Clarabel
+    # to a looser tolerance (the step is re-linearized anyway)
+    transcription: TranscriptionOptions = field(
+        default_factory=lambda: TranscriptionOptions(objective="energy", soft=True))
     solver: str = "clarabel"
+    solver_tol: float = 1e-3
+    # obstacles farther than this from every node of the warm start (beyond their radius and
+    # margin) are left out of the subproblem (their slacks are most of its size); the checks
+    # still see every obstacle
+    obstacle_reach: float = 600.0
+    # an iterate is checked on the fine grid (re-integrated from its controls) once its node
+    # defect is below this; the first that passes the flyable tests is taken, as re-integrated
+    check_defect: float = 1.0
+    # steps in the soft form before the hard one is tried (a near-consistent nominal makes the
+    # hard subproblem feasible, and it is a third the size); None: soft throughout
+    hard_after: int | None = 1
     allow_reassignment: bool = True
-    # a plan that stops short of (34) is still flown when it is this close to consistent: the
-    # tracking autopilot absorbs a few metres of defect between nodes
-    flyable_defect: float = 3.0  # m of position defect
-    flyable_violation: float = 0.5  # m of separation / obstacle, m/s and rad of bounds at the nodes
+    # a plan that stops short of (34) is still flown when its re-integrated trajectories are
+    # this close to every constraint (then they are the plan)
+    flyable_violation: float = 0.5  # m of separation / obstacle / zone, m/s and rad of bounds
     flyable_energy: float = 0.03  # m/s^2 over the energy-rate band
-    flyable_formation: float = 4.0  # m, re-integrated formation error
+    flyable_formation: float = 2.5  # m, re-integrated formation error
     speed_headroom: float | None = 1.0  # m/s kept from the speed limits; None: the scenario's
     blend_start: int = 5  # nodes over which the initial deviation from the old plan fades out
     blend_end: int = 8  # nodes over which the terminal speed, course, angle are blended in
@@ -173,11 +188,11 @@ def blend_ends(S: np.ndarray, start: np.ndarray, terminal: np.ndarray, n_start: 
 
 def controls_of(S: np.ndarray, t: np.ndarray, limits: Any) -> np.ndarray:
     """Controls (N, K+1, 3) that turn the nominal's V, chi, gamma (finite differences), within
-    the limits."""
+    the limits (unclipped when `limits` is None)."""
     V, chi, gam = S[..., 3], S[..., 4], S[..., 5]
     U = np.stack([np.gradient(V, t, axis=-1), V * np.cos(gam) * np.gradient(chi, t, axis=-1),
                   V * np.gradient(gam, t, axis=-1)], axis=-1)
-    return np.clip(U, limits.u_min, limits.u_max)
+    return U if limits is None else np.clip(U, limits.u_min, limits.u_max)
 
 
 def terminal_targets(scenario: Scenario, points: tuple[int, ...], turns: np.ndarray) -> np.ndarray:
@@ -216,55 +231,138 @@ def _course_turns(plan: Plan, scenario: Scenario) -> np.ndarray:
     return np.round((end - scenario.final.course) / (2.0 * np.pi))
 
 
+def near_obstacles(sub: Scenario, positions: np.ndarray, reach: float) -> Scenario:
+    """`sub` with only the obstacles within `reach` of some of `positions` (..., 3) (beyond the
+    radius and the tracking margin)."""
+    if not sub.obstacles or not math.isfinite(reach):
+        return sub
+    p = positions.reshape(-1, 3)[:, :2]
+    keep = tuple(ob for ob in sub.obstacles
+                 if float(np.min(np.linalg.norm(p - np.asarray(ob.center), axis=1)))
+                 <= ob.radius + sub.limits.obstacle_margin + reach)
+    return sub if len(keep) == len(sub.obstacles) else sub.with_changes(obstacles=keep)
+
+
+def reintegrated(check: FineCheck, k1: int) -> np.ndarray:
+    """The node states (N, K+1, 6) of a fine check's re-integrated trajectories."""
+    idx = np.searchsorted(check.t, np.linspace(check.t[0], check.t[-1], k1) - 1e-9)
+    return check.states[:, idx].copy()
+
+
+def flyable(check: FineCheck, sub: Scenario, o: ReplanOptions) -> bool:
+    """Whether re-integrated trajectories are close enough to every constraint to be flown."""
+    return (check.formation_error <= o.flyable_formation
+            and check.separation_short <= o.flyable_violation
+            and check.min_clearance >= sub.limits.obstacle_margin - o.flyable_violation
+            and check.zone_excess <= o.flyable_violation
+            and check.energy_excess <= o.flyable_energy
+            and all(v <= o.flyable_violation for v in check.bound_excess.values()))
+
+
+def _backend(o: ReplanOptions) -> Any:
+    if o.solver == "clarabel":
+        from rendezvous.planner.solvers import ClarabelBackend
+
+        return ClarabelBackend(tol=o.solver_tol)
+    return make_backend(o.solver)
+
+
 def _solve(sub: Scenario, points: tuple[int, ...], nominal: Nominal, turns: np.ndarray,
            o: ReplanOptions) -> tuple[str, Nominal, float, int, float, list[str]]:
-    """Warm-started phase-2 SCP, fine check and repair rounds on the remaining scenario."""
-    tr = Transcription(sub, points, o.transcription, course_turns=turns)
-    scp = ScpOptions(two_phase=False, trust0=o.trust0, phase2_trust_scale=1.0, eps=o.eps,
-                     max_iterations=o.max_iterations, solver=o.solver)
-    backend = make_backend(o.solver)
-    res = solve_scp(tr, nominal, scp, backend=backend, clearance=tr.no_clearance)
-    iterations, solver_time = len(res.iterations), res.solve_time
-    check = fine_check(sub, points, res.nominal.states, res.nominal.controls, o.fine_dt)
+    """Warm-started phase-2 SCP on the remaining scenario, one step at a time: it stops at the
+    first iterate that converges (then the fine check and its repair rounds, as for a fresh
+    plan) or whose re-integrated trajectories pass the flyable tests (then those are the plan:
+    consistent by construction)."""
+    small = near_obstacles(sub, nominal.states[..., :3], o.obstacle_reach)
+    tr = Transcription(small, points, o.transcription, course_turns=turns)
+    hard = (Transcription(small, points, replace(o.transcription, soft=False), course_turns=turns)
+            if o.transcription.soft and o.hard_after is not None else None)
+    backend, hard_backend = _backend(o), _backend(o)
+    trust = np.array(o.trust0, dtype=float)
+    nom, clearance = nominal, tr.no_clearance
+    iterations, solver_time = 0, 0.0
     messages: list[str] = []
-    repairs = 0
-    while res.converged and not check.passes(sub, FORMATION_TOLERANCE) and repairs < o.repair_rounds:
-        margins, changed = repair_margins(tr, check, res.clearance)
-        if not changed:
-            break
-        repairs += 1
-        messages.append(f"repair round {repairs}: " + "; ".join(check.failures(sub)))
-        again = solve_scp(tr, res.nominal, replace(scp, phase2_trust_scale=0.2,
-                                                   max_iterations=max(6, o.max_iterations // 2)),
-                          backend=backend, clearance=margins)
-        iterations += len(again.iterations)
-        solver_time += again.solve_time
-        res = again
-        check = fine_check(sub, points, res.nominal.states, res.nominal.controls, o.fine_dt)
-    status = res.status
-    if status == "converged" and not check.passes(sub, FORMATION_TOLERANCE):
-        status = "fine_check_failed"
-        messages += check.failures(sub)
-    if status != "converged":
-        v = violation_summary(tr, res.nominal, clearance=res.clearance)
-        fine_ok = (check.formation_error <= o.flyable_formation
-                   and check.separation_short <= o.flyable_violation
-                   and check.min_clearance >= sub.limits.obstacle_margin - o.flyable_violation)
-        if (v["defect_position_m"] <= o.flyable_defect and v["state"] <= o.flyable_violation
-                and v.get("separation", 0.0) <= o.flyable_violation
-                and v.get("obstacle", 0.0) <= o.flyable_violation
-                and v.get("energy", 0.0) <= o.flyable_energy and fine_ok):
-            messages.append(f"flyable after {status}: defect {v['defect_position_m']:.2f} m, "
-                            f"formation {check.formation_error:.2f} m, separation short "
-                            f"{check.separation_short:.2f} m")
-            status = "flyable"
-        else:
-            messages.append(f"{status}: defect {v['defect_position_m']:.2f} m, bounds {v['state']:.2f}, "
-                            f"separation "
-                            f"{v.get('separation', 0.0):.2f} m, obstacle {v.get('obstacle', 0.0):.2f} m, "
-                            f"energy {v.get('energy', 0.0):.3f}, fine formation "
+    if len(small.obstacles) < len(sub.obstacles):
+        messages.append(f"{len(sub.obstacles) - len(small.obstacles)} of {len(sub.obstacles)} "
+                        f"obstacles out of reach")
+    # the warm start itself, when it is already consistent and flyable (no change needed)
+    if violation_summary(tr, nom, clearance=clearance)["defect_position_m"] <= o.check_defect:
+        check = fine_check(sub, points, nom.states, nom.controls, o.fine_dt)
+        if flyable(check, sub, o):
+            messages.append(f"the current plan is flyable as it is: re-integrated, formation "
                             f"{check.formation_error:.2f} m")
-    return status, res.nominal, res.objective, iterations, solver_time, messages
+            nom = Nominal(reintegrated(check, nom.states.shape[1]), nom.controls, nom.formation)
+            return "flyable", nom, tr.control_cost(nom.controls), 0, 0.0, messages
+    res = None
+    status = "max_iterations"
+    while iterations < o.max_iterations:
+        scp = ScpOptions(two_phase=False, trust0=tuple(trust), phase2_trust_scale=1.0, eps=o.eps,
+                         max_iterations=1, solver=o.solver)
+        use_hard = hard is not None and iterations >= (o.hard_after or 0)
+        res = solve_scp(hard if use_hard else tr, nom, scp,
+                        backend=hard_backend if use_hard else backend, clearance=clearance)
+        iterations += 1
+        solver_time += res.solve_time
+        row = res.iterations[-1]
+        if not row.get("accepted", False) or "rho" not in row:  # the solver failed: smaller step
+            trust = trust * 0.5
+            continue
+        nom, clearance = res.nominal, res.clearance
+        if res.converged:
+            status = "converged"
+            break
+        if row["defect_position_m"] <= o.check_defect:
+            check = fine_check(sub, points, nom.states, nom.controls, o.fine_dt)
+            if flyable(check, sub, o):
+                messages.append(f"flyable after {iterations} steps: re-integrated, formation "
+                                f"{check.formation_error:.2f} m, node defect "
+                                f"{row['defect_position_m']:.2f} m")
+                nom = Nominal(reintegrated(check, nom.states.shape[1]), nom.controls,
+                              nom.formation)
+                return "flyable", nom, tr.control_cost(nom.controls), iterations, solver_time, \
+                    messages
+        # the step's agreement with its model sets the next trust region
+        rho, reach = float(row["rho"]), row["step_position_m"] / max(trust[0], 1e-9)
+        if rho < 0.0:
+            trust = trust * 0.5
+        elif rho < 0.25:
+            trust = trust * 0.7
+        elif rho > 0.75 and reach > 0.99:
+            trust = np.minimum(trust * 1.5, 2.0 * np.array(o.trust0))
+    if status == "converged":
+        check = fine_check(sub, points, nom.states, nom.controls, o.fine_dt)
+        repairs = 0
+        while not check.passes(sub, FORMATION_TOLERANCE) and repairs < o.repair_rounds:
+            margins, changed = repair_margins(tr, check, clearance)
+            if not changed:
+                break
+            repairs += 1
+            messages.append(f"repair round {repairs}: " + "; ".join(check.failures(sub)))
+            again = solve_scp(tr, nom, ScpOptions(two_phase=False, trust0=o.trust0,
+                                                  phase2_trust_scale=0.2, eps=o.eps,
+                                                  max_iterations=3, solver=o.solver),
+                              backend=backend, clearance=margins)
+            iterations += len(again.iterations)
+            solver_time += again.solve_time
+            nom, clearance = again.nominal, again.clearance
+            check = fine_check(sub, points, nom.states, nom.controls, o.fine_dt)
+            if not again.converged:
+                status = again.status.value
+                break
+        if status == "converged" and not check.passes(sub, FORMATION_TOLERANCE):
+            status = "flyable" if flyable(check, sub, o) else "fine_check_failed"
+            messages += check.failures(sub)
+            if status == "flyable":
+                nom = Nominal(reintegrated(check, nom.states.shape[1]), nom.controls,
+                              nom.formation)
+        return status, nom, tr.control_cost(nom.controls), iterations, solver_time, messages
+    check = fine_check(sub, points, nom.states, nom.controls, o.fine_dt)
+    v = violation_summary(tr, nom, clearance=clearance)
+    messages.append(f"{status}: defect {v['defect_position_m']:.2f} m, bounds {v['state']:.2f}, "
+                    f"separation {v.get('separation', 0.0):.2f} m, obstacle "
+                    f"{v.get('obstacle', 0.0):.2f} m, energy {v.get('energy', 0.0):.3f}, "
+                    f"re-integrated formation {check.formation_error:.2f} m")
+    return status, nom, tr.control_cost(nom.controls), iterations, solver_time, messages
 
 
 def wind_assignment(sub: Scenario) -> Assignment:
@@ -309,7 +407,11 @@ def replan(plan: Plan, t_measured: float, states: dict[int, np.ndarray], wind: t
     S, _ = rewind_nominal(S_old[:, k0:], t_sub, plan.scenario.wind, wind, s.limits)
     S = blend_ends(S, start, terminal_targets(sub, points, turns), o.blend_start, o.blend_end)
     formation = np.asarray(plan.info.formation_reference or s.zone.center, dtype=float)
-    nominal = Nominal(S, controls_of(S, t_sub, s.limits), formation)
+    # the old plan's controls, changed by what turns the new nominal's V, chi, gamma differently
+    # (finite differences of both, so that an unchanged stretch keeps its exact controls)
+    U_old = np.array([plan.trajectory(i).controls[k0:] for i in ids])
+    U = U_old + controls_of(S, t_sub, None) - controls_of(S_old[:, k0:], t_sub, None)
+    nominal = Nominal(S, np.clip(U, s.limits.u_min, s.limits.u_max), formation)
     status, nom, objective, iterations, solver_time, messages = _solve(sub, points, nominal, turns, o)
     changed = False
     if status not in ("converged", "flyable") and o.allow_reassignment:
