@@ -77,7 +77,9 @@ class ReplanOptions:
     # steps in the soft form before the hard one is tried (a near-consistent nominal makes the
     # hard subproblem feasible, and it is a third the size); None: soft throughout
     hard_after: int | None = 1
-    allow_reassignment: bool = True
+    # a new assignment is planned from scratch (a whole low level: seconds) when the fixed one
+    # fails; off by default (docs/replanning.md: it never rescued a bench case)
+    allow_reassignment: bool = False
     # a plan that stops short of (34) is still flown when its re-integrated trajectories are
     # this close to every constraint (then they are the plan)
     flyable_violation: float = 0.5  # m of separation / obstacle / zone, m/s and rad of bounds
@@ -105,6 +107,8 @@ class ReplanResult:
     assignment_changed: bool
     predicted: dict[int, np.ndarray]  # UAV id -> predicted state at t_start
     messages: list[str] = field(default_factory=list)
+    # m, the re-integrated formation error of the remaining plan (nan: not checked)
+    formation_error: float = math.nan
 
     @property
     def converged(self) -> bool:
@@ -115,8 +119,16 @@ class ReplanResult:
         """Converged, or close enough to be flown (see ReplanOptions.flyable_*)."""
         return self.status in ("converged", "flyable")
 
+    @property
+    def partial(self) -> bool:
+        """Safe (separation, obstacles, bounds, energy) but short of the formation: flown only
+        when it misses the formation by less than the plan being flown (the loop decides)."""
+        return self.status == "partial"
+
     def summary(self) -> dict[str, Any]:
         return {"t_measured_s": self.t_measured, "t_start_s": self.t_start, "status": self.status,
+                "formation_error_m": (None if math.isnan(self.formation_error)
+                                      else self.formation_error),
                 "wind_mps": list(self.wind), "objective": self.objective,
                 "iterations": self.iterations, "solve_time_s": self.solve_time,
                 "cpu_time_s": self.cpu_time,
@@ -251,8 +263,13 @@ def reintegrated(check: FineCheck, k1: int) -> np.ndarray:
 
 def flyable(check: FineCheck, sub: Scenario, o: ReplanOptions) -> bool:
     """Whether re-integrated trajectories are close enough to every constraint to be flown."""
-    return (check.formation_error <= o.flyable_formation
-            and check.separation_short <= o.flyable_violation
+    return check.formation_error <= o.flyable_formation and safe(check, sub, o)
+
+
+def safe(check: FineCheck, sub: Scenario, o: ReplanOptions) -> bool:
+    """Whether re-integrated trajectories keep the separation, the obstacles, the zone, the
+    bounds and the energy-rate band to the flyable tolerances (the formation aside)."""
+    return (check.separation_short <= o.flyable_violation
             and check.min_clearance >= sub.limits.obstacle_margin - o.flyable_violation
             and check.zone_excess <= o.flyable_violation
             and check.energy_excess <= o.flyable_energy
@@ -268,7 +285,7 @@ def _backend(o: ReplanOptions) -> Any:
 
 
 def _solve(sub: Scenario, points: tuple[int, ...], nominal: Nominal, turns: np.ndarray,
-           o: ReplanOptions) -> tuple[str, Nominal, float, int, float, list[str]]:
+           o: ReplanOptions) -> tuple[str, Nominal, float, int, float, list[str], float]:
     """Warm-started phase-2 SCP on the remaining scenario, one step at a time: it stops at the
     first iterate that converges (then the fine check and its repair rounds, as for a fresh
     plan) or whose re-integrated trajectories pass the flyable tests (then those are the plan:
@@ -292,7 +309,8 @@ def _solve(sub: Scenario, points: tuple[int, ...], nominal: Nominal, turns: np.n
             messages.append(f"the current plan is flyable as it is: re-integrated, formation "
                             f"{check.formation_error:.2f} m")
             nom = Nominal(reintegrated(check, nom.states.shape[1]), nom.controls, nom.formation)
-            return "flyable", nom, tr.control_cost(nom.controls), 0, 0.0, messages
+            return ("flyable", nom, tr.control_cost(nom.controls), 0, 0.0, messages,
+                    check.formation_error)
     res = None
     status = "max_iterations"
     while iterations < o.max_iterations:
@@ -319,8 +337,8 @@ def _solve(sub: Scenario, points: tuple[int, ...], nominal: Nominal, turns: np.n
                                 f"{row['defect_position_m']:.2f} m")
                 nom = Nominal(reintegrated(check, nom.states.shape[1]), nom.controls,
                               nom.formation)
-                return "flyable", nom, tr.control_cost(nom.controls), iterations, solver_time, \
-                    messages
+                return ("flyable", nom, tr.control_cost(nom.controls), iterations, solver_time,
+                        messages, check.formation_error)
         # the step's agreement with its model sets the next trust region
         rho, reach = float(row["rho"]), row["step_position_m"] / max(trust[0], 1e-9)
         if rho < 0.0:
@@ -355,14 +373,20 @@ def _solve(sub: Scenario, points: tuple[int, ...], nominal: Nominal, turns: np.n
             if status == "flyable":
                 nom = Nominal(reintegrated(check, nom.states.shape[1]), nom.controls,
                               nom.formation)
-        return status, nom, tr.control_cost(nom.controls), iterations, solver_time, messages
+        return (status, nom, tr.control_cost(nom.controls), iterations, solver_time, messages,
+                check.formation_error)
     check = fine_check(sub, points, nom.states, nom.controls, o.fine_dt)
     v = violation_summary(tr, nom, clearance=clearance)
     messages.append(f"{status}: defect {v['defect_position_m']:.2f} m, bounds {v['state']:.2f}, "
                     f"separation {v.get('separation', 0.0):.2f} m, obstacle "
                     f"{v.get('obstacle', 0.0):.2f} m, energy {v.get('energy', 0.0):.3f}, "
                     f"re-integrated formation {check.formation_error:.2f} m")
-    return status, nom, tr.control_cost(nom.controls), iterations, solver_time, messages
+    if safe(check, sub, o):  # consistent and safe: flown if it beats the plan being flown
+        messages.append("partial: safe, formation short")
+        status = "partial"
+        nom = Nominal(reintegrated(check, nom.states.shape[1]), nom.controls, nom.formation)
+    return (status, nom, tr.control_cost(nom.controls), iterations, solver_time, messages,
+            check.formation_error)
 
 
 def wind_assignment(sub: Scenario) -> Assignment:
@@ -412,7 +436,8 @@ def replan(plan: Plan, t_measured: float, states: dict[int, np.ndarray], wind: t
     U_old = np.array([plan.trajectory(i).controls[k0:] for i in ids])
     U = U_old + controls_of(S, t_sub, None) - controls_of(S_old[:, k0:], t_sub, None)
     nominal = Nominal(S, np.clip(U, s.limits.u_min, s.limits.u_max), formation)
-    status, nom, objective, iterations, solver_time, messages = _solve(sub, points, nominal, turns, o)
+    status, nom, objective, iterations, solver_time, messages, form_err = _solve(
+        sub, points, nominal, turns, o)
     changed = False
     if status not in ("converged", "flyable") and o.allow_reassignment:
         alt = wind_assignment(sub)
@@ -426,8 +451,11 @@ def replan(plan: Plan, t_measured: float, states: dict[int, np.ndarray], wind: t
             if low.status == "converged":  # noqa: SIM102
                 status, nom, objective, points, changed = (low.status, low.nominal, low.objective,
                                                            alt.points, True)
+                form_err = low.check.formation_error
                 messages += low.messages
-    sub_plan = Plan(scenario=sub, status=status, objective=objective,
+    # a partial plan is a consistent plan that fails the formation check
+    sub_plan = Plan(scenario=sub, status="fine_check_failed" if status == "partial" else status,
+                    objective=objective,
                     trajectories=[Trajectory(id=i, point=points[n] + 1, t=t_sub.copy(),
                                              states=nom.states[n].copy(),
                                              controls=nom.controls[n].copy())
@@ -441,7 +469,7 @@ def replan(plan: Plan, t_measured: float, states: dict[int, np.ndarray], wind: t
                         iterations=iterations, solve_time=time.perf_counter() - t0,
                         cpu_time=time.process_time() - c0,
                         solver_time=solver_time, assignment_changed=changed, predicted=predicted,
-                        messages=messages)
+                        messages=messages, formation_error=form_err)
 
 
 def stitch(plan: Plan, sub: Plan, k0: int) -> Plan:

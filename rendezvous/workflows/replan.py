@@ -56,11 +56,14 @@ class ReplanLoopOptions:
     check_every: float = 1.0  # s between decisions
     wind_change: float = 1.0  # m/s between the estimate and the plan's wind that triggers
     sigma_max: float = 0.5  # m/s: a less certain estimate waits
-    settle: tuple[float, float] = (3.0, 0.4)  # (s, m/s): the estimate must have moved less than
+    settle: tuple[float, float] = (2.0, 0.3)  # (s, m/s): the estimate must have moved less than
     # this over that long (a wind that is still changing is replanned for once it has settled)
     predict_formation: float = 15.0  # m: predicted formation error that triggers
     latency: float = 1.0  # s from the measurement to the hand-over (at least)
     max_replans: int = 4
+    # a "partial" replan (safe, formation short) is flown when its formation error is below
+    # this times the one the current plan is predicted to end with
+    partial_gain: float = 0.5
     refuse: tuple[int, ...] = ()  # UAVs that do not take a new mission (tests)
     replan_options: Any = None  # rendezvous.planner.replan.ReplanOptions
     pictures: bool = True
@@ -318,7 +321,12 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
                 replans.append(record)
                 _say(o, f"t = {fleet.t:.1f} s: replan ({trigger}): {r.status}, "
                         f"{r.solve_time:.2f} s wall, {r.cpu_time:.2f} s CPU")
-                if not r.usable:
+                accept = r.usable
+                if r.partial:  # safe but short of the formation: flown if it misses by less
+                    form_now, _ = predict_miss(current, t_meas, states)
+                    accept = r.formation_error < o.partial_gain * form_now
+                    record.update(predicted_formation_m=form_now, partial_taken=accept)
+                if not accept:
                     continue
                 new_missions = build_missions(r.sub)
                 changed = _changed(current, r.plan, r.k_start)

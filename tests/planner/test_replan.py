@@ -76,6 +76,26 @@ def test_replan_in_calm_air_from_the_plan_itself_stays_close(v_plan):
     assert moved < 30.0
 
 
+def test_a_plan_still_flyable_costs_no_solve(v_plan):
+    states = {tr.id: tr.states[20].copy() for tr in v_plan.trajectories}
+    r = replan(v_plan, 40.0, states, (0.0, 0.0), ReplanOptions(latency=0.0))
+    assert r.status == "flyable" and r.iterations == 0 and r.solver_time == 0.0
+    assert r.formation_error <= ReplanOptions().flyable_formation
+
+
+def test_a_replanned_rest_is_consistent_with_its_controls(v_plan):
+    from rendezvous.planner.fine_check import fine_check
+
+    r = replan(v_plan, 7.3, mid_flight(v_plan, 4), (-5.0, 0.0))
+    assert r.usable, r.messages
+    sub = r.sub
+    pts = tuple(t.point - 1 for t in sub.trajectories)
+    chk = fine_check(sub.scenario, pts, np.array([t.states for t in sub.trajectories]),
+                     np.array([t.controls for t in sub.trajectories]), 0.25)
+    assert chk.node_error <= 0.5  # its nodes are where its controls take it (to RK4's error)
+    assert chk.formation_error == pytest.approx(r.formation_error, abs=0.05)
+
+
 def test_too_late_to_replan(v_plan):
     states = {tr.id: tr.states[39].copy() for tr in v_plan.trajectories}
     r = replan(v_plan, 77.0, states, (0.0, 5.0))
