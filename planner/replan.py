@@ -80,6 +80,9 @@ class ReplanOptions:
     # a new assignment is planned from scratch (a whole low level: seconds) when the fixed one
     # fails; off by default (docs/replanning.md: it never rescued a bench case)
     allow_reassignment: bool = False
+    # (steps, m): a replan whose node defect is still above this after that many steps stops
+    # there (measured: every replan that became flyable was below 5 m by its fourth step)
+    give_up: tuple[int, float] = (4, 8.0)
     # a plan that stops short of (34) is still flown when its re-integrated trajectories are
     # this close to every constraint (then they are the plan)
     flyable_violation: float = 0.5  # m of separation / obstacle / zone, m/s and rad of bounds
@@ -322,6 +325,8 @@ def _solve(sub: Scenario, points: tuple[int, ...], nominal: Nominal, turns: np.n
         iterations += 1
         solver_time += res.solve_time
         row = res.iterations[-1]
+        if use_hard and "(soft)" in row["solver_status"]:
+            hard = None  # infeasible in the hard form: the soft one from now on (one solve a step)
         if not row.get("accepted", False) or "rho" not in row:  # the solver failed: smaller step
             trust = trust * 0.5
             continue
@@ -339,6 +344,9 @@ def _solve(sub: Scenario, points: tuple[int, ...], nominal: Nominal, turns: np.n
                               nom.formation)
                 return ("flyable", nom, tr.control_cost(nom.controls), iterations, solver_time,
                         messages, check.formation_error)
+        if iterations >= o.give_up[0] and row["defect_position_m"] > o.give_up[1]:
+            messages.append(f"no consistent plan in sight after {iterations} steps")
+            break
         # the step's agreement with its model sets the next trust region
         rho, reach = float(row["rho"]), row["step_position_m"] / max(trust[0], 1e-9)
         if rho < 0.0:
