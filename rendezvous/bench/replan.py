@@ -13,6 +13,8 @@ outputs (report.json, flight.png, replans.png) stay under DIR/CONFIG/CASE/{basel
 from __future__ import annotations
 
 import argparse
+import math
+import statistics
 import time
 from pathlib import Path
 from typing import Any
@@ -41,6 +43,8 @@ def _figures(report: dict[str, Any], separation: float) -> dict[str, Any]:
     f["replans_used"] = sum(1 for r in reps if r.get("vehicles_updated"))
     f["replan_wall_max_s"] = max((r["solve_time_s"] for r in reps), default=0.0)
     f["replan_cpu_max_s"] = max((r.get("cpu_time_s", 0.0) for r in reps), default=0.0)
+    f["replan_cpu_s"] = [r.get("cpu_time_s", 0.0) for r in reps]
+    f["replan_status"] = [r.get("status") for r in reps]
     return f
 
 
@@ -100,6 +104,14 @@ def _print(rows: list[dict[str, Any]], plan_times: dict[str, dict[str, float]]) 
               f"{p['replan_wall_max_s']:>6.2f}/{p['replan_cpu_max_s']:<6.2f}  "
               f"{'met' if met(p) else 'missed'}"
               + ("" if p["replan_cpu_max_s"] <= TARGETS["replan_s"] else " (replan time missed)"))
+    cpu = [c for r in rows for c in r["replan"]["replan_cpu_s"]]
+    used = [c for r in rows for c, st in zip(r["replan"]["replan_cpu_s"], r["replan"]["replan_status"],
+                                             strict=True) if st in ("converged", "flyable")]
+    if cpu:
+        print(f"replan CPU over {len(cpu)} replans: median {statistics.median(cpu):.2f} s, max "
+              f"{max(cpu):.2f} s; the {len(used)} usable ones: median "
+              f"{statistics.median(used) if used else math.nan:.2f} s, max "
+              f"{max(used, default=math.nan):.2f} s (target {TARGETS['replan_s']} s)")
     for name, t in plan_times.items():
         print(f"full plan of {name} (same run, for scale): {t['wall_s']:.2f} s wall, {t['cpu_s']:.2f} s CPU")
 

@@ -65,6 +65,10 @@ class ReplanLoopOptions:
     # this times the one the current plan is predicted to end with
     partial_gain: float = 0.5
     refuse: tuple[int, ...] = ()  # UAVs that do not take a new mission (tests)
+    # how new missions reach the vehicles: "mavlink" (uploaded and verified by the upload client
+    # while they fly AUTO, then MISSION_START at the item of the hand-over node) or "in-process"
+    # (the vehicle's Python API)
+    handover: str = "mavlink"
     replan_options: Any = None  # rendezvous.planner.replan.ReplanOptions
     pictures: bool = True
     quiet: bool = True
@@ -268,13 +272,22 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
                         hand_over(by_id[u], m.items, seq, fleet.t)
 
                     taken, refused = [], []
-                    for u in changed:
-                        v = by_id[u]
-                        if u in o.refuse:
-                            refused.append(u)
-                            continue
-                        if hand_over(v, new_missions[u].items, first_seq(new_missions[u]),
-                                     fleet.t) == 0:
+                    offered = [u for u in changed if u not in o.refuse]
+                    refused += [u for u in changed if u in o.refuse]
+                    if o.handover == "mavlink":
+                        t_h = time.perf_counter()
+                        errors = mavlink_handover(fleet, {u: (new_missions[u].items,
+                                                              first_seq(new_missions[u]))
+                                                          for u in offered})
+                        record["handover_wall_s"] = time.perf_counter() - t_h
+                        record["handover_errors"] = {str(u): e for u, e in errors.items() if e}
+                        ok = {u: not errors[u] for u in offered}
+                    else:
+                        ok = {u: hand_over(by_id[u], new_missions[u].items,
+                                           first_seq(new_missions[u]), fleet.t) == 0
+                              for u in offered}
+                    for u in offered:
+                        if ok[u]:
                             taken.append(u)
                         else:
                             refused.append(u)
@@ -340,7 +353,8 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
     flight = {"airframe": scenario.sim.airframe, "wind_mps": list(wind0),
               "wind_step": ([o.wind_step[0], list(o.wind_step[1])] if o.wind_step else None),
               "planned_wind_mps": list(first.scenario.wind), "replanning": o.enabled,
-              "mission_handover": "in-process (on_mission_changed + on_mission_start)"}
+              "mission_handover": ("MAVLink upload + MISSION_START" if o.handover == "mavlink"
+                                   else "in-process (on_mission_changed + on_mission_start)")}
     report = flight_report(current, log, scenario.verify, scenario.separation, seqs,
                            {"total_s": time.perf_counter() - t_wall}, flight, planned)
     report["replans"] = replans
@@ -372,6 +386,56 @@ def hand_over(vehicle: Any, items: list[Any], seq: int, now: float) -> int:
     clock of the new mission."""
     vehicle.on_mission_changed(0, items, now)
     return int(vehicle.on_mission_start(seq, seq, now))
+
+
+def mavlink_handover(fleet: Any, missions: dict[int, tuple[list[Any], int]],
+                     timeout: float = 20.0) -> dict[int, str]:
+    """Upload each UAV's (items, first seq) over MAVLink with the upload client used for real
+    autopilots (verified by download), then start each at its item with MAV_CMD_MISSION_START
+    (first = last = that item); the fleet's endpoints are serviced meanwhile and its clock stands
+    still (lockstep). UAV id -> "" when taken, else what went wrong."""
+    import threading
+
+    from rendezvous.mav.gcs.upload import Missions, UploadJob, upload_all
+    from rendezvous.mav.gcs.vehicles import Vehicle
+    from rendezvous.mav.links import mavlink_module, open_mavlink, parse_link
+
+    conns = {u: (c, sid) for u, c, sid in fleet.connections}
+    jobs = [UploadJob(Vehicle(uav=u, connection=conns[u][0], link=parse_link(conns[u][0]),
+                              system_id=conns[u][1]),
+                      lambda autopilot, items=items: Missions(list(items)))
+            for u, (items, _) in missions.items()]
+    done: dict[str, Any] = {}
+    worker = threading.Thread(target=lambda: done.update(reports=upload_all(jobs, attempts=2)),
+                              name="replan upload", daemon=True)
+    worker.start()
+    deadline = time.monotonic() + timeout
+    while worker.is_alive() and time.monotonic() < deadline:
+        fleet.service()
+        fleet.wait_sockets(0.002)
+    out = {u: "upload did not finish" for u in missions}
+    for r in done.get("reports", []):
+        out[r.uav] = "" if r.ok else f"upload: {r.stage}: {r.error}"
+    ml = mavlink_module()
+    links = {u: open_mavlink(parse_link(conns[u][0])) for u in missions if not out[u]}
+    try:
+        for u, c in links.items():
+            seq = missions[u][1]
+            c.mav.command_long_send(conns[u][1], 1, ml.MAV_CMD_MISSION_START, 0, seq, seq,
+                                    0, 0, 0, 0, 0)
+            out[u] = "no COMMAND_ACK to MISSION_START"
+        while any(out[u] == "no COMMAND_ACK to MISSION_START" for u in links) and \
+                time.monotonic() < deadline:
+            fleet.service()
+            for u, c in links.items():
+                while (m := c.recv_match(type="COMMAND_ACK", blocking=False)) is not None:
+                    if m.command == ml.MAV_CMD_MISSION_START:
+                        out[u] = "" if m.result == 0 else f"MISSION_START refused ({m.result})"
+            fleet.wait_sockets(0.002)
+    finally:
+        for c in links.values():
+            c.close()
+    return out
 
 
 def settled(o: ReplanLoopOptions, estimates: list[tuple[float, float, float, float]]) -> bool:
