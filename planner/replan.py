@@ -269,11 +269,26 @@ def flyable(check: FineCheck, sub: Scenario, o: ReplanOptions) -> bool:
     return check.formation_error <= o.flyable_formation and safe(check, sub, o)
 
 
+def clearance_after(check: FineCheck, sub: Scenario, t_from: float) -> tuple[float, float]:
+    """(smallest obstacle clearance before `t_from`, from it on) of re-integrated trajectories
+    (m beyond the obstacles' radii; inf without obstacles)."""
+    if not sub.obstacles or check.min_clearance >= sub.limits.obstacle_margin:
+        return check.min_clearance, check.min_clearance
+    c = np.array([ob.center for ob in sub.obstacles])
+    r = np.array([ob.radius for ob in sub.obstacles])
+    clr = np.min(np.linalg.norm(check.states[:, :, None, :2] - c, axis=-1) - r, axis=(0, 2))
+    m = int(np.searchsorted(check.t, t_from - 1e-9))
+    return (float(np.min(clr[:m], initial=np.inf)), float(np.min(clr[m:], initial=np.inf)))
+
+
 def safe(check: FineCheck, sub: Scenario, o: ReplanOptions) -> bool:
     """Whether re-integrated trajectories keep the separation, the obstacles, the zone, the
-    bounds and the energy-rate band to the flyable tolerances (the formation aside)."""
+    bounds and the energy-rate band to the flyable tolerances (the formation aside). In the
+    first interval, which the measured state fixes, the path need only stay out of the
+    obstacles; the tracking margin holds from the first node on."""
+    first, rest = clearance_after(check, sub, sub.step)
     return (check.separation_short <= o.flyable_violation
-            and check.min_clearance >= sub.limits.obstacle_margin - o.flyable_violation
+            and first >= 0.0 and rest >= sub.limits.obstacle_margin - o.flyable_violation
             and check.zone_excess <= o.flyable_violation
             and check.energy_excess <= o.flyable_energy
             and all(v <= o.flyable_violation for v in check.bound_excess.values()))
@@ -316,6 +331,7 @@ def _solve(sub: Scenario, points: tuple[int, ...], nominal: Nominal, turns: np.n
                     check.formation_error)
     res = None
     status = "max_iterations"
+    repairs = 0
     while iterations < o.max_iterations:
         scp = ScpOptions(two_phase=False, trust0=tuple(trust), phase2_trust_scale=1.0, eps=o.eps,
                          max_iterations=1, solver=o.solver)
@@ -336,6 +352,15 @@ def _solve(sub: Scenario, points: tuple[int, ...], nominal: Nominal, turns: np.n
             break
         if row["defect_position_m"] <= o.check_defect:
             check = fine_check(sub, points, nom.states, nom.controls, o.fine_dt)
+            if (not flyable(check, sub, o) and repairs < o.repair_rounds
+                    and check.formation_error <= o.flyable_formation):
+                # short only between the nodes: the margins rise where it dips, and on
+                margins, raised = repair_margins(tr, check, clearance)
+                if raised:
+                    repairs += 1
+                    clearance = margins
+                    messages.append(f"repair round {repairs}: " + "; ".join(check.failures(sub)))
+                    continue
             if flyable(check, sub, o):
                 messages.append(f"flyable after {iterations} steps: re-integrated, formation "
                                 f"{check.formation_error:.2f} m, node defect "
@@ -357,7 +382,6 @@ def _solve(sub: Scenario, points: tuple[int, ...], nominal: Nominal, turns: np.n
             trust = np.minimum(trust * 1.5, 2.0 * np.array(o.trust0))
     if status == "converged":
         check = fine_check(sub, points, nom.states, nom.controls, o.fine_dt)
-        repairs = 0
         while not check.passes(sub, FORMATION_TOLERANCE) and repairs < o.repair_rounds:
             margins, changed = repair_margins(tr, check, clearance)
             if not changed:

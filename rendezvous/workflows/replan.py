@@ -54,6 +54,7 @@ class ReplanLoopOptions:
     first_after: float = 5.0  # s of telemetry before the first replan
     min_interval: float = 8.0  # s between replans
     check_every: float = 1.0  # s between decisions
+    wind_window: float = 6.0  # s of telemetry per vehicle in the wind estimate
     wind_change: float = 1.0  # m/s between the estimate and the plan's wind that triggers
     sigma_max: float = 0.5  # m/s: a less certain estimate waits
     settle: tuple[float, float] = (2.0, 0.3)  # (s, m/s): the estimate must have moved less than
@@ -210,7 +211,7 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
     """Plan, fly in-process with the replanning loop, report into `out` (see the module docstring)."""
     from rendezvous.infra.output import write_json
     from rendezvous.mav.gcs.telemetry_tap import TelemetryTap
-    from rendezvous.mav.gcs.wind import FleetWindEstimator
+    from rendezvous.mav.gcs.wind import FleetWindEstimator, WindOptions
     from rendezvous.mav.missions.build import build_missions
     from rendezvous.planner.hierarchy import plan as make_plan
     from rendezvous.planner.replan import ReplanOptions, replan
@@ -235,7 +236,7 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
     last_switch: dict[int, float] = {}
     seqs = {u: m.rendezvous_seq for u, m in missions.items()}
     active = {u: (m, 0.0) for u, m in missions.items()}  # each UAV's mission and its time offset
-    estimator = FleetWindEstimator()
+    estimator = FleetWindEstimator(WindOptions(window=o.wind_window))
     frame = LocalFrame(scenario.origin.lat, scenario.origin.lon, scenario.origin.alt)
     tele = _Telemetry(frame, estimator)
     with Fleet(scenario, fopts) as fleet:
@@ -253,6 +254,7 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
             next_check = o.check_every
             last_replan = -math.inf
             pending: tuple[Any, dict[int, Any], list[int], dict[str, Any]] | None = None
+            partial_flown = False  # the plan flown is a partial replan (formation short)
             while fleet.t < end - 1e-9:
                 fleet.step()
                 if o.wind_step is not None and not stepped and fleet.t >= o.wind_step[0] - 1e-9:
@@ -310,6 +312,7 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
                         record.update(vehicles_updated=taken, mixed_separation_m=sep)
                         # the refusing vehicles fly their old missions: the plan flown mixes them
                         current = mixed
+                        partial_flown = r.partial
                         segments.append((r.t_start, mixed_plan(_shifted(current, r.t_start, r.sub),
                                                                r.sub, refused)))
                     pending = None
@@ -324,6 +327,8 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
                 if not settled(o, estimates):
                     continue
                 trigger = decide(o, fleet.t, last_replan, est, current, tele)
+                if trigger is None and partial_flown and fleet.t - last_replan >= o.min_interval:
+                    trigger = "the plan flown is partial (formation short): again from here"
                 if trigger is None:
                     continue
                 t_meas, states = tele.states(est.vector)
