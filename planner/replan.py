@@ -13,13 +13,21 @@ known, to the same rendezvous time, warm-started from the plan being flown.
    course turns;
 4. the warm start keeps the old plan's ground path and re-derives the air-relative speed, course
    and flight-path angle in the new wind (`rewind_nominal`), with the predicted initial state and
-   the terminal speed, course and angle blended in (`blend_ends`) and the controls that turn
-   them; the SCP runs
-   phase 2 only (avoidance on) from a trust region small in position (`trust0`), then the fine-grid
-   check and its repair rounds, as for a fresh plan (`rendezvous.planner.lowlevel`);
-5. only when that fails is the assignment reconsidered: the wind-aware (trochoidal) costs from the
-   predicted states (`rendezvous.planner.trochoid`) pick the best assignment and, if it differs,
-   the low level plans it from a Dubins guess; the better of the two results is returned.
+   the terminal speed, course and angle blended in (`blend_ends`); its controls are the old
+   plan's, changed by what turns the new V, chi, gamma differently. When that warm start is
+   already consistent and flyable (re-integrated), it is the plan and nothing is solved;
+5. otherwise the SCP (phase 2, avoidance on) runs one step at a time (`_solve`): the first step in
+   the penalized (soft) form, the next ones in the hard form (a third the size) until a hard step
+   needs the soft fallback; the energy objective; Clarabel to 1e-3; obstacles out of reach left
+   out. After each step whose node defect is small the iterate is re-integrated on the fine grid
+   (`fine_check`): the first that passes the flyable tests (`flyable`) is the plan, as
+   re-integrated (consistent by construction); a dip between nodes raises the margins there
+   (one repair round). A step that converges gets the fine check and repair rounds of a fresh
+   plan. No consistent plan in sight after `give_up` steps: the replan stops (the loop tries
+   again later). A consistent plan that is safe but short of the formation is "partial";
+6. only when asked (`allow_reassignment`) is the assignment reconsidered after a failure: the
+   wind-aware (trochoidal) costs from the predicted states (`rendezvous.planner.trochoid`) pick
+   the best assignment and, if it differs, the low level plans it from a Dubins guess.
 The result carries the remaining plan (`sub`, times from 0 at t_start), the whole-flight plan
 stitched from the old nodes before k0 and the new ones after (`plan`, for missions and reports),
 and what it cost.

@@ -15,13 +15,18 @@ hand over the changed missions, report every replan.
 4. a replan (`rendezvous.planner.replan.replan`) starts from the states measured from the same
    telemetry (position, ground velocity less the wind, airspeed), takes effect at the first plan
    node at least `latency` s later; the simulated clock runs on to that node, and each vehicle
-   whose trajectory changed gets its new mission there, started at its first item in AUTO. The
-   hand-over uses the vehicle's Python API (`on_mission_changed` + `on_mission_start`): our SITL
-   vehicle switches to LOITER on a mission received in AUTO, so an upload over MAVLink would
-   need the take-over-in-AUTO behaviour first. A vehicle that does not take its new mission
-   (`refuse` lists such vehicles, for tests) keeps its old one; the others keep their new ones if
-   the mixed plan still holds the separation at its nodes, and otherwise go back to their old
-   missions from the same node (the old plan was separated). Recorded in the replan's entry.
+   whose trajectory changed gets its new mission there (`handover`): by default over MAVLink
+   (`mavlink_handover`: the upload client used for real autopilots uploads and verifies every
+   new mission while the vehicles fly AUTO, the fleet serviced with its clock stopped, then
+   MAV_CMD_MISSION_START with first = last = the item of the hand-over node, because a vehicle
+   given a mission in AUTO carries on from its current item number, as ArduPlane does), or
+   in-process through the vehicle's Python API (`hand_over`). A vehicle that does not take its
+   new mission (`refuse` lists such vehicles, for tests) keeps its old one; the others keep their
+   new ones if the mixed plan still holds the separation at its nodes, and otherwise go back to
+   their old missions from the same node (the old plan was separated). Recorded in the replan's
+   entry. A "partial" replan (safe, formation short) is flown when it misses the formation by
+   less than `partial_gain` times what the current plan is predicted to, and is replanned again
+   `min_interval` later.
 5. flies to the rendezvous time plus `verify.margin_after`, and writes report.json (the flight
    report of `rendezvous.sim.report` against the plan as last replanned, plus `replans`: time,
    trigger, wind estimate, objective, solve time, vehicles updated), flight.csv, flight.png and
@@ -271,7 +276,10 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
                         m, t_off = active[u]
                         seq = next(w.seq for w in m.planned
                                    if w.node is not None and abs(w.t + t_off - fleet.t) < 1e-6)
-                        hand_over(by_id[u], m.items, seq, fleet.t)
+                        if o.handover == "mavlink":
+                            mavlink_handover(fleet, {u: (m.items, seq)})
+                        else:
+                            hand_over(by_id[u], m.items, seq, fleet.t)
 
                     taken, refused = [], []
                     offered = [u for u in changed if u not in o.refuse]
