@@ -65,6 +65,9 @@ class ReplanLoopOptions:
     settle: tuple[float, float] = (2.0, 0.3)  # (s, m/s): the estimate must have moved less than
     # this over that long (a wind that is still changing is replanned for once it has settled)
     predict_formation: float = 15.0  # m: predicted formation error that triggers
+    # m below the separation R that a predicted separation must be to trigger (the prediction
+    # holds today's deviations to the end: a metre short is within what it cannot tell)
+    separation_slack: float = 2.0
     latency: float = 1.0  # s from the measurement to the hand-over (at least)
     max_replans: int = 4
     # a "partial" replan (safe, formation short) is flown when its formation error is below
@@ -478,6 +481,6 @@ def decide(o: ReplanLoopOptions, t: float, last_replan: float, est: Any, plan: P
     form, sep = predict_miss(plan, t_meas, states)
     if form > o.predict_formation:
         return f"predicted formation error {form:.1f} m"
-    if sep < plan.scenario.separation:
+    if sep < plan.scenario.separation - o.separation_slack:
         return f"predicted separation {sep:.1f} m"
     return None
