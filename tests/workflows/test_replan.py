@@ -126,6 +126,21 @@ def test_a_uav_off_its_plan_triggers_a_predicted_formation_miss():
     assert "formation" in decide(ReplanLoopOptions(), 20.0, -math.inf, _estimate(0.0, 0.0), p, off)
 
 
+def test_a_predicted_separation_triggers_only_clearly_below_r():
+    s = load_scenario(config_path("paper-v-j3cub.toml")).first(3)
+    p = synthetic_plan(s, seed=1)
+    uid = p.trajectories[0].id
+    _, sep0 = predict_miss(p, 20.0, _tele_at(p, 20.0).states((0.0, 0.0))[1])
+    o = ReplanLoopOptions(predict_formation=1e9)  # the separation alone decides
+    for short, fires in ((o.separation_slack - 1.0, False), (o.separation_slack + 1.0, True)):
+        shift = np.array([sep0 - s.separation + short, 0.0, 0.0, 0.0, 0.0, 0.0])
+        tele = _tele_at(p, 20.0, {uid: shift})
+        _, sep = predict_miss(p, 20.0, tele.states((0.0, 0.0))[1])
+        assert sep == pytest.approx(s.separation - short, abs=1e-6)
+        trigger = decide(o, 20.0, -math.inf, _estimate(0.0, 0.0), p, tele)
+        assert (trigger is not None and "separation" in trigger) == fires
+
+
 def test_mixed_plan_keeps_the_refusing_uav_s_trajectory():
     s = load_scenario(config_path("paper-v-j3cub.toml")).first(3)
     old, new = synthetic_plan(s, seed=1), synthetic_plan(s, seed=2)
