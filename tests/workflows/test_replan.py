@@ -163,3 +163,39 @@ def test_fly_replan_on_a_bad_scenario_is_one_line_and_exit_2(run_cli, tmp_path):
 def test_bench_replan_lists_the_issue_s_cases(run_cli):
     code, out, _ = run_cli("bench", "replan", "--help")
     assert code == 0 and "5 from S" in out and "calm->5 S at 30 s" in out
+
+
+@pytest.mark.slow
+def test_a_mission_handed_over_mavlink_starts_at_its_first_item_on_its_own_clock():
+    from rendezvous.mav.missions.build import build_missions
+    from rendezvous.planner.replan import ReplanOptions, replan
+    from rendezvous.sim.fleet import Fleet, FleetOptions
+
+    from rendezvous.workflows.replan import TELEMETRY_RATES, first_seq, mavlink_handover
+
+    s = load_scenario(config_path("paper-v-j3cub.toml")).first(2)
+    p = make_plan(s)
+    old = build_missions(p)
+    with Fleet(s, FleetOptions(base_port=0, speed=None, rates=TELEMETRY_RATES)) as fleet:
+        by_id = {v.uav_id: v for v in fleet.vehicles}
+        for v in fleet.vehicles:
+            v.on_mission_changed(0, old[v.uav_id].items, 0.0)
+            assert v.on_mission_start(0, 0, 0.0) == 0
+        while fleet.t < 20.0 - 1e-9:
+            fleet.step()
+        seq_before = {u: v.mission_seq for u, v in by_id.items()}
+        # the rest of the plan from its own state at 20 s (no change needed: nothing solved)
+        r = replan(p, 20.0, {tr.id: tr.states[10].copy() for tr in p.trajectories}, (0.0, 0.0),
+                   ReplanOptions(latency=0.0))
+        assert r.usable and r.t_start == pytest.approx(20.0)
+        new = build_missions(r.sub)
+        errors = mavlink_handover(fleet, {u: (m.items, first_seq(m)) for u, m in new.items()})
+        assert errors == {u: "" for u in new}
+        for u, v in by_id.items():
+            assert [it.seq for it in v.items] == [it.seq for it in new[u].items]
+            # started at the new mission's first node (not at the old mission's item number,
+            # which the vehicle carries on from when given a mission in AUTO), on its own clock
+            starts = [e for e in v.log.events if e[1] == "start" and e[0] >= 20.0 - 1e-9]
+            assert starts[-1][2] == first_seq(new[u])
+            assert v.mission_seq < seq_before[u]
+            assert v.autopilot.tau == pytest.approx(0.0, abs=0.05)
