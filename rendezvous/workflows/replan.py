@@ -15,13 +15,18 @@ hand over the changed missions, report every replan.
 4. a replan (`rendezvous.planner.replan.replan`) starts from the states measured from the same
    telemetry (position, ground velocity less the wind, airspeed), takes effect at the first plan
    node at least `latency` s later; the simulated clock runs on to that node, and each vehicle
-   whose trajectory changed gets its new mission there, started at its first item in AUTO. The
-   hand-over uses the vehicle's Python API (`on_mission_changed` + `on_mission_start`): our SITL
-   vehicle switches to LOITER on a mission received in AUTO, so an upload over MAVLink would
-   need the take-over-in-AUTO behaviour first. A vehicle that does not take its new mission
-   (`refuse` lists such vehicles, for tests) keeps its old one; the others keep their new ones if
-   the mixed plan still holds the separation at its nodes, and otherwise go back to their old
-   missions from the same node (the old plan was separated). Recorded in the replan's entry.
+   whose trajectory changed gets its new mission there (`handover`): by default over MAVLink
+   (`mavlink_handover`: the upload client used for real autopilots uploads and verifies every
+   new mission while the vehicles fly AUTO, the fleet serviced with its clock stopped, then
+   MAV_CMD_MISSION_START with first = last = the item of the hand-over node, because a vehicle
+   given a mission in AUTO carries on from its current item number, as ArduPlane does), or
+   in-process through the vehicle's Python API (`hand_over`). A vehicle that does not take its
+   new mission (`refuse` lists such vehicles, for tests) keeps its old one; the others keep their
+   new ones if the mixed plan still holds the separation at its nodes, and otherwise go back to
+   their old missions from the same node (the old plan was separated). Recorded in the replan's
+   entry. A "partial" replan (safe, formation short) is flown when it misses the formation by
+   less than `partial_gain` times what the current plan is predicted to, and is replanned again
+   `min_interval` later.
 5. flies to the rendezvous time plus `verify.margin_after`, and writes report.json (the flight
    report of `rendezvous.sim.report` against the plan as last replanned, plus `replans`: time,
    trigger, wind estimate, objective, solve time, vehicles updated), flight.csv, flight.png and
@@ -54,14 +59,25 @@ class ReplanLoopOptions:
     first_after: float = 5.0  # s of telemetry before the first replan
     min_interval: float = 8.0  # s between replans
     check_every: float = 1.0  # s between decisions
+    wind_window: float = 6.0  # s of telemetry per vehicle in the wind estimate
     wind_change: float = 1.0  # m/s between the estimate and the plan's wind that triggers
     sigma_max: float = 0.5  # m/s: a less certain estimate waits
-    settle: tuple[float, float] = (3.0, 0.4)  # (s, m/s): the estimate must have moved less than
+    settle: tuple[float, float] = (2.0, 0.3)  # (s, m/s): the estimate must have moved less than
     # this over that long (a wind that is still changing is replanned for once it has settled)
     predict_formation: float = 15.0  # m: predicted formation error that triggers
+    # m below the separation R that a predicted separation must be to trigger (the prediction
+    # holds today's deviations to the end: a metre short is within what it cannot tell)
+    separation_slack: float = 2.0
     latency: float = 1.0  # s from the measurement to the hand-over (at least)
     max_replans: int = 4
+    # a "partial" replan (safe, formation short) is flown when its formation error is below
+    # this times the one the current plan is predicted to end with
+    partial_gain: float = 0.5
     refuse: tuple[int, ...] = ()  # UAVs that do not take a new mission (tests)
+    # how new missions reach the vehicles: "mavlink" (uploaded and verified by the upload client
+    # while they fly AUTO, then MISSION_START at the item of the hand-over node) or "in-process"
+    # (the vehicle's Python API)
+    handover: str = "mavlink"
     replan_options: Any = None  # rendezvous.planner.replan.ReplanOptions
     pictures: bool = True
     quiet: bool = True
@@ -203,7 +219,7 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
     """Plan, fly in-process with the replanning loop, report into `out` (see the module docstring)."""
     from rendezvous.infra.output import write_json
     from rendezvous.mav.gcs.telemetry_tap import TelemetryTap
-    from rendezvous.mav.gcs.wind import FleetWindEstimator
+    from rendezvous.mav.gcs.wind import FleetWindEstimator, WindOptions
     from rendezvous.mav.missions.build import build_missions
     from rendezvous.planner.hierarchy import plan as make_plan
     from rendezvous.planner.replan import ReplanOptions, replan
@@ -228,7 +244,7 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
     last_switch: dict[int, float] = {}
     seqs = {u: m.rendezvous_seq for u, m in missions.items()}
     active = {u: (m, 0.0) for u, m in missions.items()}  # each UAV's mission and its time offset
-    estimator = FleetWindEstimator()
+    estimator = FleetWindEstimator(WindOptions(window=o.wind_window))
     frame = LocalFrame(scenario.origin.lat, scenario.origin.lon, scenario.origin.alt)
     tele = _Telemetry(frame, estimator)
     with Fleet(scenario, fopts) as fleet:
@@ -246,6 +262,7 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
             next_check = o.check_every
             last_replan = -math.inf
             pending: tuple[Any, dict[int, Any], list[int], dict[str, Any]] | None = None
+            partial_flown = False  # the plan flown is a partial replan (formation short)
             while fleet.t < end - 1e-9:
                 fleet.step()
                 if o.wind_step is not None and not stepped and fleet.t >= o.wind_step[0] - 1e-9:
@@ -262,17 +279,28 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
                         m, t_off = active[u]
                         seq = next(w.seq for w in m.planned
                                    if w.node is not None and abs(w.t + t_off - fleet.t) < 1e-6)
-                        by_id[u].on_mission_changed(0, m.items, fleet.t)
-                        by_id[u].on_mission_start(seq, seq, fleet.t)
+                        if o.handover == "mavlink":
+                            mavlink_handover(fleet, {u: (m.items, seq)})
+                        else:
+                            hand_over(by_id[u], m.items, seq, fleet.t)
 
                     taken, refused = [], []
-                    for u in changed:
-                        v = by_id[u]
-                        if u in o.refuse:
-                            refused.append(u)
-                            continue
-                        v.on_mission_changed(0, new_missions[u].items, fleet.t)
-                        if v.on_mission_start(0, 0, fleet.t) == 0:
+                    offered = [u for u in changed if u not in o.refuse]
+                    refused += [u for u in changed if u in o.refuse]
+                    if o.handover == "mavlink":
+                        t_h = time.perf_counter()
+                        errors = mavlink_handover(fleet, {u: (new_missions[u].items,
+                                                              first_seq(new_missions[u]))
+                                                          for u in offered})
+                        record["handover_wall_s"] = time.perf_counter() - t_h
+                        record["handover_errors"] = {str(u): e for u, e in errors.items() if e}
+                        ok = {u: not errors[u] for u in offered}
+                    else:
+                        ok = {u: hand_over(by_id[u], new_missions[u].items,
+                                           first_seq(new_missions[u]), fleet.t) == 0
+                              for u in offered}
+                    for u in offered:
+                        if ok[u]:
                             taken.append(u)
                         else:
                             refused.append(u)
@@ -295,6 +323,7 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
                         record.update(vehicles_updated=taken, mixed_separation_m=sep)
                         # the refusing vehicles fly their old missions: the plan flown mixes them
                         current = mixed
+                        partial_flown = r.partial
                         segments.append((r.t_start, mixed_plan(_shifted(current, r.t_start, r.sub),
                                                                r.sub, refused)))
                     pending = None
@@ -309,6 +338,8 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
                 if not settled(o, estimates):
                     continue
                 trigger = decide(o, fleet.t, last_replan, est, current, tele)
+                if trigger is None and partial_flown and fleet.t - last_replan >= o.min_interval:
+                    trigger = "the plan flown is partial (formation short): again from here"
                 if trigger is None:
                     continue
                 t_meas, states = tele.states(est.vector)
@@ -319,7 +350,12 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
                 replans.append(record)
                 _say(o, f"t = {fleet.t:.1f} s: replan ({trigger}): {r.status}, "
                         f"{r.solve_time:.2f} s wall, {r.cpu_time:.2f} s CPU")
-                if not r.usable:
+                accept = r.usable
+                if r.partial:  # safe but short of the formation: flown if it misses by less
+                    form_now, _ = predict_miss(current, t_meas, states)
+                    accept = r.formation_error < o.partial_gain * form_now
+                    record.update(predicted_formation_m=form_now, partial_taken=accept)
+                if not accept:
                     continue
                 new_missions = build_missions(r.sub)
                 changed = _changed(current, r.plan, r.k_start)
@@ -333,7 +369,8 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
     flight = {"airframe": scenario.sim.airframe, "wind_mps": list(wind0),
               "wind_step": ([o.wind_step[0], list(o.wind_step[1])] if o.wind_step else None),
               "planned_wind_mps": list(first.scenario.wind), "replanning": o.enabled,
-              "mission_handover": "in-process (on_mission_changed + on_mission_start)"}
+              "mission_handover": ("MAVLink upload + MISSION_START" if o.handover == "mavlink"
+                                   else "in-process (on_mission_changed + on_mission_start)")}
     report = flight_report(current, log, scenario.verify, scenario.separation, seqs,
                            {"total_s": time.perf_counter() - t_wall}, flight, planned)
     report["replans"] = replans
@@ -350,6 +387,71 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
         plot_replans(report, out / "replans.png")
     return ReplanFlight(out=out, plan=first, final_plan=current, report=report, log=log,
                         replans=replans)
+
+
+def first_seq(mission: Any) -> int:
+    """The NAV item of a mission at its first plan node (where a handed-over mission starts)."""
+    return next(w.seq for w in mission.planned if w.node is not None)
+
+
+def hand_over(vehicle: Any, items: list[Any], seq: int, now: float) -> int:
+    """Give a flying vehicle `items` and start them at item `seq` (its time is now); the MAV_RESULT.
+
+    A vehicle flying AUTO carries on with a new mission from its current item number (as
+    ArduPlane does), which in another mission is another time: the start at `seq` sets the
+    clock of the new mission."""
+    vehicle.on_mission_changed(0, items, now)
+    return int(vehicle.on_mission_start(seq, seq, now))
+
+
+def mavlink_handover(fleet: Any, missions: dict[int, tuple[list[Any], int]],
+                     timeout: float = 20.0) -> dict[int, str]:
+    """Upload each UAV's (items, first seq) over MAVLink with the upload client used for real
+    autopilots (verified by download), then start each at its item with MAV_CMD_MISSION_START
+    (first = last = that item); the fleet's endpoints are serviced meanwhile and its clock stands
+    still (lockstep). UAV id -> "" when taken, else what went wrong."""
+    import threading
+
+    from rendezvous.mav.gcs.upload import Missions, UploadJob, upload_all
+    from rendezvous.mav.gcs.vehicles import Vehicle
+    from rendezvous.mav.links import mavlink_module, open_mavlink, parse_link
+
+    conns = {u: (c, sid) for u, c, sid in fleet.connections}
+    jobs = [UploadJob(Vehicle(uav=u, connection=conns[u][0], link=parse_link(conns[u][0]),
+                              system_id=conns[u][1]),
+                      lambda autopilot, items=items: Missions(list(items)))
+            for u, (items, _) in missions.items()]
+    done: dict[str, Any] = {}
+    worker = threading.Thread(target=lambda: done.update(reports=upload_all(jobs, attempts=2)),
+                              name="replan upload", daemon=True)
+    worker.start()
+    deadline = time.monotonic() + timeout
+    while worker.is_alive() and time.monotonic() < deadline:
+        fleet.service()
+        fleet.wait_sockets(0.002)
+    out = {u: "upload did not finish" for u in missions}
+    for r in done.get("reports", []):
+        out[r.uav] = "" if r.ok else f"upload: {r.stage}: {r.error}"
+    ml = mavlink_module()
+    links = {u: open_mavlink(parse_link(conns[u][0])) for u in missions if not out[u]}
+    try:
+        for u, c in links.items():
+            seq = missions[u][1]
+            c.mav.command_long_send(conns[u][1], 1, ml.MAV_CMD_MISSION_START, 0, seq, seq,
+                                    0, 0, 0, 0, 0)
+            out[u] = "no COMMAND_ACK to MISSION_START"
+        while any(out[u] == "no COMMAND_ACK to MISSION_START" for u in links) and \
+                time.monotonic() < deadline:
+            fleet.service()
+            for u, c in links.items():
+                while (m := c.recv_match(type="COMMAND_ACK", blocking=False)) is not None:
+                    if m.command == ml.MAV_CMD_MISSION_START:
+                        out[u] = "" if m.result == 0 else f"MISSION_START refused ({m.result})"
+            fleet.wait_sockets(0.002)
+    finally:
+        for c in links.values():
+            c.close()
+    return out
 
 
 def settled(o: ReplanLoopOptions, estimates: list[tuple[float, float, float, float]]) -> bool:
@@ -379,6 +481,6 @@ def decide(o: ReplanLoopOptions, t: float, last_replan: float, est: Any, plan: P
     form, sep = predict_miss(plan, t_meas, states)
     if form > o.predict_formation:
         return f"predicted formation error {form:.1f} m"
-    if sep < plan.scenario.separation:
+    if sep < plan.scenario.separation - o.separation_slack:
         return f"predicted separation {sep:.1f} m"
     return None
