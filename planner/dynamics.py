@@ -22,17 +22,23 @@ G = 9.80665
 DISCRETIZATIONS = ("foh", "trapezoid")
 
 
-def f(s: np.ndarray, u: np.ndarray, wind: np.ndarray | None = None) -> np.ndarray:
-    """ds/dt (..., 6) for states (..., 6) and controls (..., 3)."""
+def f(s: np.ndarray, u: np.ndarray, wind: np.ndarray | None = None,
+      out: np.ndarray | None = None) -> np.ndarray:
+    """ds/dt (..., 6) for states (..., 6) and controls (..., 3), into `out` when given."""
     V, chi, gam = s[..., 3], s[..., 4], s[..., 5]
+    if out is None:
+        out = np.empty(np.broadcast_shapes(s.shape[:-1], u.shape[:-1]) + (6,))
     vcg = V * np.cos(gam)
-    dx = vcg * np.cos(chi)
-    dy = vcg * np.sin(chi)
+    np.multiply(vcg, np.cos(chi), out=out[..., 0])
+    np.multiply(vcg, np.sin(chi), out=out[..., 1])
     if wind is not None:
-        dx = dx + wind[0]
-        dy = dy + wind[1]
-    dV = np.broadcast_to(u[..., 0], V.shape)
-    return np.stack((dx, dy, V * np.sin(gam), dV, u[..., 1] / vcg, u[..., 2] / V), axis=-1)
+        out[..., 0] += wind[0]
+        out[..., 1] += wind[1]
+    np.multiply(V, np.sin(gam), out=out[..., 2])
+    out[..., 3] = u[..., 0]
+    np.divide(u[..., 1], vcg, out=out[..., 4])
+    np.divide(u[..., 2], V, out=out[..., 5])
+    return out
 
 
 def jacobians(s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -130,32 +136,16 @@ def foh_flow(s0: np.ndarray, u0: np.ndarray, u1: np.ndarray, h: float, substeps:
 RK4_STEP = 0.25  # s, the longest RK4 step of `integrate_foh` (its grid is interpolated between)
 
 
-def _rates(x: np.ndarray, u: np.ndarray, wind: np.ndarray | None, out: np.ndarray) -> np.ndarray:
-    """`f` for (n, 6) states and (n, 3) controls, written into `out` (the integrator's inner loop)."""
-    V, chi, gam = x[:, 3], x[:, 4], x[:, 5]
-    cg = np.cos(gam)
-    vcg = V * cg
-    np.multiply(vcg, np.cos(chi), out=out[:, 0])
-    np.multiply(vcg, np.sin(chi), out=out[:, 1])
-    if wind is not None:
-        out[:, 0] += wind[0]
-        out[:, 1] += wind[1]
-    np.multiply(V, np.sin(gam), out=out[:, 2])
-    out[:, 3] = u[:, 0]
-    np.divide(u[:, 1], vcg, out=out[:, 4])
-    np.divide(u[:, 2], V, out=out[:, 5])
-    return out
-
-
 def integrate_foh(s0: np.ndarray, controls: np.ndarray, t: np.ndarray, dt: float,
                   wind: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Fine integration of one or many trajectories from their node controls.
 
     s0 (..., 6), controls (..., K+1, 3) at node times t (K+1,), held linear between nodes. Returns
     (times (M,), states (..., M, 6)) on a grid of step <= dt that contains every node time. The
-    flow is RK4 on steps of at most max(dt, RK4_STEP) that end on the nodes and on grid points; the
-    grid points between are the cubic Hermite interpolant of the steps' ends (the RK4 dense
-    output, exact for the quadratic speed profile).
+    flow is RK4 on steps of a whole number of grid steps, at most max(dt, RK4_STEP), that end on
+    the nodes; the grid points between are the cubic Hermite interpolant of the steps' ends (the
+    RK4 dense output, exact for the quadratic speed profile). A dt below RK4_STEP refines the
+    grid, not the flow.
     """
     t = np.asarray(t, dtype=float)
     h = np.diff(t)
@@ -173,7 +163,7 @@ def integrate_foh(s0: np.ndarray, controls: np.ndarray, t: np.ndarray, dt: float
     states[:, 0] = x
     times[0] = t[0]
     k1, k2, k3, k4 = (np.empty((n, 6)) for _ in range(4))
-    _rates(x, u_all[:, 0], w, k1)
+    f(x, u_all[:, 0], w, k1)
     m = 0  # grid index of x
     for k in range(len(h)):
         sub = h[k] / n_sub[k]
@@ -186,11 +176,11 @@ def integrate_foh(s0: np.ndarray, controls: np.ndarray, t: np.ndarray, dt: float
             ua = u0 + lam_a * (u1 - u0)
             ub = u0 + lam_b * (u1 - u0)
             um = 0.5 * (ua + ub)
-            _rates(x + 0.5 * H * k1, um, w, k2)
-            _rates(x + 0.5 * H * k2, um, w, k3)
-            _rates(x + H * k3, ub, w, k4)
+            f(x + 0.5 * H * k1, um, w, k2)
+            f(x + 0.5 * H * k2, um, w, k3)
+            f(x + H * k3, ub, w, k4)
             x_new = x + H / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-            f_new = _rates(x_new, ub, w, np.empty((n, 6)))
+            f_new = f(x_new, ub, w, np.empty((n, 6)))
             if steps > 1:  # cubic Hermite between (x, k1) and (x_new, f_new)
                 s = (np.arange(1, steps) / steps)[None, :, None]
                 h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s

@@ -42,9 +42,9 @@ def _trajectories(scenario: Scenario, low: LowLevelResult) -> list[Trajectory]:
     return out
 
 
-def _attempt(scenario: Scenario, low: LowLevelResult, seconds: float,
-             guess: str | None = None) -> Attempt:
-    return Attempt(guess=guess, rank=low.assignment.rank, assignment=tuple(low.assignment.pairs(scenario)),
+def _attempt(scenario: Scenario, low: LowLevelResult, seconds: float, guess: str) -> Attempt:
+    return Attempt(guess=guess, rank=low.assignment.rank,
+                   assignment=tuple(low.assignment.pairs(scenario)),
                    dubins_total_m=low.assignment.total_length, status=low.status,
                    objective=low.objective, iterations=len(low.iterations), repairs=low.repairs,
                    time_s=seconds, violations=low.scp.violations, fine_check=low.check.summary(),
@@ -80,7 +80,7 @@ def plan(scenario: Scenario, options: PlanOptions | None = None,
         low = plan_for_assignment(scenario, a, o.low, log=log)
         seconds = time.perf_counter() - t1
         t_scp += seconds
-        record = _attempt(scenario, low, seconds)
+        record = _attempt(scenario, low, seconds, o.low.guess)
         attempts.append(record)
         if say:
             say(f"  low level: {low.status} after {len(low.iterations)} iterations "

@@ -77,7 +77,7 @@ class Attempt:
     fine_check: FineCheckSummary
     messages: tuple[str, ...]
     diagnosis: tuple[str, ...] | None = None  # what was wrong, when it did not converge
-    guess: str | None = None  # the initial guess, when not the plan's (a fallback)
+    guess: str | None = None  # the initial guess it started from (None: not recorded)
 
     def to_json(self) -> dict[str, Any]:
         out = {"rank": self.rank, "assignment": [dict(a) for a in self.assignment],
@@ -105,7 +105,13 @@ class Attempt:
                    fine_check=FineCheckSummary.from_json(data["fine_check"]),
                    messages=tuple(_strings(data["messages"])),
                    diagnosis=None if diagnosis is None else tuple(_strings(diagnosis)),
-                   guess=None if data.get("guess") is None else str(data["guess"]))
+                   guess=_optional_string(data.get("guess")))
+
+
+def _optional_string(value: Any) -> str | None:
+    if value is not None and not isinstance(value, str):
+        raise TypeError("expected a string")
+    return value
 
 
 _ATTEMPT_KEYS = {"rank", "assignment", "dubins_total_m", "status", "objective", "iterations",

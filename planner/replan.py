@@ -66,11 +66,11 @@ class ReplanOptions:
     # with a step below this (the old plan is close to optimal already; feasibility matters)
     eps: tuple[float, ...] = (20.0, 20.0, 5.0, 1.0, 0.03, 0.02)
     repair_rounds: int = 1
-    fine_dt: float = 0.25  # s, the fine-grid check's step (RK4 on these dynamics: exact to mm)
+    fine_dt: float = 0.25  # s, the fine-grid check's step
     # the subproblem: the penalized (soft) form from the first step (the hard one is mostly
     # infeasible from a warm start in a new wind, and finding that out costs a whole solve), the
-    # energy objective (a QP: fewer steps than the L2 one to a consistent plan here), Clarabel
-    # to a looser tolerance (the step is re-linearized anyway)
+    # energy objective (a QP; docs/replanning.md compares it with the L2 one), Clarabel to a
+    # looser tolerance (the step is re-linearized anyway)
     transcription: TranscriptionOptions = field(
         default_factory=lambda: TranscriptionOptions(objective="energy", soft=True))
     solver: str = "clarabel"
@@ -86,10 +86,10 @@ class ReplanOptions:
     # hard subproblem feasible, and it is a third the size); None: soft throughout
     hard_after: int | None = 1
     # a new assignment is planned from scratch (a whole low level: seconds) when the fixed one
-    # fails; off by default (docs/replanning.md: it never rescued a bench case)
+    # fails; off by default (docs/replanning.md: what it cost and rescued on the bench)
     allow_reassignment: bool = False
     # (steps, m): a replan whose node defect is still above this after that many steps stops
-    # there (measured: every replan that became flyable was below 5 m by its fourth step)
+    # there (docs/replanning.md: how far the flyable ones were by then)
     give_up: tuple[int, float] = (4, 8.0)
     # a plan that stops short of (34) is still flown when its re-integrated trajectories are
     # this close to every constraint (then they are the plan)
@@ -340,19 +340,28 @@ def _solve(sub: Scenario, points: tuple[int, ...], nominal: Nominal, turns: np.n
     res = None
     status = "max_iterations"
     repairs = 0
+    keep = None  # the avoidance rows laid out so far (an unchanged layout updates the solver)
     while iterations < o.max_iterations:
         scp = ScpOptions(two_phase=False, trust0=tuple(trust), phase2_trust_scale=1.0, eps=o.eps,
                          max_iterations=1, solver=o.solver)
         use_hard = hard is not None and iterations >= (o.hard_after or 0)
         res = solve_scp(hard if use_hard else tr, nom, scp,
-                        backend=hard_backend if use_hard else backend, clearance=clearance)
+                        backend=hard_backend if use_hard else backend, clearance=clearance,
+                        keep=keep, soft=(tr, backend) if tr.options.soft else None)
+        keep = res.active
         iterations += 1
         solver_time += res.solve_time
         row = res.iterations[-1]
         if use_hard and "(soft)" in row["solver_status"]:
             hard = None  # infeasible in the hard form: the soft one from now on (one solve a step)
-        if not row.get("accepted", False) or "rho" not in row:  # the solver failed: smaller step
+        if "rho" not in row:  # the solver failed: a smaller step
             trust = trust * 0.5
+            continue
+        if not row.get("accepted", False):  # the step made things worse: a smaller one
+            trust = trust * 0.5
+            if iterations >= o.give_up[0] and row["defect_position_m"] > o.give_up[1]:
+                messages.append(f"no consistent plan in sight after {iterations} steps")
+                break
             continue
         nom, clearance = res.nominal, res.clearance
         if res.converged:

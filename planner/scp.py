@@ -90,6 +90,7 @@ class ScpResult:
     total_time: float  # s for the whole SCP
     violations: dict[str, float]  # the largest violation of each kind at the result
     clearance: Clearance  # the margins at the end (chord margins as last refreshed)
+    active: ActiveSet | None = None  # the avoidance rows laid out at the end (for `keep`)
 
     @property
     def converged(self) -> bool:
@@ -123,19 +124,26 @@ def phase_avoidance(phase: int, options: ScpOptions) -> Avoid:
 
 def solve_scp(tr: Transcription, initial: Nominal, options: ScpOptions | None = None,
               backend: Backend | None = None, log: Callable[[dict[str, Any]], None] | None = None,
-              clearance: Clearance | None = None) -> ScpResult:
+              clearance: Clearance | None = None, keep: ActiveSet | None = None,
+              soft: tuple[Transcription, Backend] | None = None) -> ScpResult:
     """Run Algorithm 1 from `initial` with the margins `clearance` (none by default) and return
-    the last accepted trajectory with a status and the margins it ended with."""
+    the last accepted trajectory with a status and the margins it ended with.
+
+    A caller that runs the loop a step at a time passes on what one call ended with: `keep`
+    (`ScpResult.active`, the avoidance rows laid out, so that an unchanged layout updates the
+    solver in place) and `soft` (the soft form and its backend, used when the hard subproblem
+    is infeasible; made on first need otherwise)."""
     o = options or ScpOptions()
     rule = make_trust_rule(o.trust_rule, o.shrink)
     backend = backend or make_backend(o.solver)
-    soft_tr: Transcription | None = None
-    soft_backend: Backend | None = None
+    soft_tr: Transcription | None = None if soft is None else soft[0]
+    soft_backend: Backend | None = None if soft is None else soft[1]
     t_start = time.perf_counter()
     trust0 = np.array(o.trust0, dtype=float)
     eps = np.array(o.eps, dtype=float)
     st = ScpState(nominal=initial.copy(), trust=trust0.copy(), phase=1 if o.two_phase else 2,
-                  clearance=tr.no_clearance if clearance is None else clearance)
+                  clearance=tr.no_clearance if clearance is None else clearance,
+                  active=None if o.two_phase else keep)
     if not o.two_phase:
         st.trust = trust0 * o.phase2_trust_scale
     status = ScpStatus.MAX_ITERATIONS
@@ -240,7 +248,7 @@ def solve_scp(tr: Transcription, initial: Nominal, options: ScpOptions | None = 
     return ScpResult(status=status, nominal=st.nominal, objective=tr.control_cost(st.nominal.controls),
                      iterations=st.history, solve_time=st.solve_time,
                      total_time=time.perf_counter() - t_start, violations=final,
-                     clearance=st.clearance)
+                     clearance=st.clearance, active=st.active)
 
 
 def _kept_rows(active: ActiveSet, kept: ActiveSet | None) -> ActiveSet:

@@ -223,8 +223,13 @@ def build_static(problem: ProblemData, layout: VariableLayout, options: Transcri
     b[b_slices["u_lo"]] = -np.broadcast_to(np.asarray(lim.u_min) / du, (N, K1, 3)).ravel()
     b[b_slices["term"]] = _terminal_rhs(p, ds).ravel()
     if o.midpoint_speed:
-        b[b_slices["v_mid_hi"]] = p.state_hi[3] / ds[3]
-        b[b_slices["v_mid_lo"]] = -p.state_lo[3] / ds[3]
+        # the first interval starts from the given state: never ask more of it than where it is
+        hi = np.full((N, K), p.state_hi[3])
+        lo = np.full((N, K), p.state_lo[3])
+        hi[:, 0] = np.maximum(hi[:, 0], p.s0[:, 3])
+        lo[:, 0] = np.minimum(lo[:, 0], p.s0[:, 3])
+        b[b_slices["v_mid_hi"]] = (hi / ds[3]).ravel()
+        b[b_slices["v_mid_lo"]] = (-lo / ds[3]).ravel()
     # objective
     q = np.zeros(L.nz)
     diag = np.zeros(L.nz)

@@ -45,6 +45,7 @@ def _figures(report: dict[str, Any], separation: float) -> dict[str, Any]:
     f["replan_cpu_max_s"] = max((r.get("cpu_time_s", 0.0) for r in reps), default=0.0)
     f["replan_cpu_s"] = [r.get("cpu_time_s", 0.0) for r in reps]
     f["replan_status"] = [r.get("status") for r in reps]
+    f["replan_flown"] = [bool(r.get("vehicles_updated")) for r in reps]
     return f
 
 
@@ -105,11 +106,11 @@ def _print(rows: list[dict[str, Any]], plan_times: dict[str, dict[str, float]]) 
               f"{'met' if met(p) else 'missed'}"
               + ("" if p["replan_cpu_max_s"] <= TARGETS["replan_s"] else " (replan time missed)"))
     cpu = [c for r in rows for c in r["replan"]["replan_cpu_s"]]
-    used = [c for r in rows for c, st in zip(r["replan"]["replan_cpu_s"], r["replan"]["replan_status"],
-                                             strict=True) if st in ("converged", "flyable")]
+    used = [c for r in rows for c, flown in zip(r["replan"]["replan_cpu_s"],
+                                                r["replan"]["replan_flown"], strict=True) if flown]
     if cpu:
         print(f"replan CPU over {len(cpu)} replans: median {statistics.median(cpu):.2f} s, max "
-              f"{max(cpu):.2f} s; the {len(used)} usable ones: median "
+              f"{max(cpu):.2f} s; the {len(used)} flown: median "
               f"{statistics.median(used) if used else math.nan:.2f} s, max "
               f"{max(used, default=math.nan):.2f} s (target {TARGETS['replan_s']} s)")
     for name, t in plan_times.items():

@@ -1,7 +1,7 @@
 """The `rendezvous fly-replan` verb and `rendezvous bench replan`.
 
     rendezvous fly-replan SCENARIO.toml --out DIR [--wind N E] [--wind-step T N E] [--no-replan]
-                          [--latency S] [--quiet]
+                          [--latency S] [--handover mavlink|in-process] [--quiet]
 
 Plans the scenario, flies it on the in-process SITL fleet in the air given (unknown to the
 planner), estimates the wind from the vehicles' telemetry and replans the rest of the flight in
@@ -17,6 +17,8 @@ from typing import Any
 
 from rendezvous.cli.args import nonnegative
 
+HANDOVERS = ("mavlink", "in-process")  # rendezvous.workflows.replan.HANDOVERS
+
 
 def cmd_fly_replan(args: argparse.Namespace) -> int:
     from rendezvous.planner.scenario import load_scenario
@@ -26,7 +28,8 @@ def cmd_fly_replan(args: argparse.Namespace) -> int:
     s = load_scenario(args.scenario)
     step = (args.wind_step[0], (args.wind_step[1], args.wind_step[2])) if args.wind_step else None
     o = ReplanLoopOptions(enabled=not args.no_replan, wind=tuple(args.wind) if args.wind else None,
-                          wind_step=step, latency=args.latency, quiet=args.quiet)
+                          wind_step=step, latency=args.latency, handover=args.handover,
+                          quiet=args.quiet)
     res = fly_replanning(s, args.out, o)
     for line in check_lines(res.report):
         print(line)
@@ -51,6 +54,9 @@ def register(sub: Any, bench: Any) -> None:
     p.add_argument("--no-replan", action="store_true", help="the same loop without replanning")
     p.add_argument("--latency", type=nonnegative, default=1.0, metavar="S",
                    help="s from a measurement to the mission hand-over (default 1)")
+    p.add_argument("--handover", choices=HANDOVERS, default="mavlink",
+                   help="how new missions reach the vehicles: uploaded and started over MAVLink "
+                        "(default) or through the vehicles' Python API")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_fly_replan)
     from rendezvous.bench.replan import register_bench

@@ -82,6 +82,14 @@ class ReplanLoopOptions:
     pictures: bool = True
     quiet: bool = True
 
+    def __post_init__(self) -> None:
+        if self.handover not in HANDOVERS:
+            raise ValueError(f"handover must be one of {', '.join(HANDOVERS)}, not "
+                             f"{self.handover!r}")
+
+
+HANDOVERS = ("mavlink", "in-process")
+
 
 @dataclass
 class ReplanFlight:
@@ -274,15 +282,25 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
                 if pending is not None and fleet.t >= pending[0].t_start - 1e-9:
                     r, new_missions, changed, record = pending
 
-                    def restore(u: int) -> None:
-                        """UAV u back on its old mission, from the node of this moment."""
-                        m, t_off = active[u]
-                        seq = next(w.seq for w in m.planned
-                                   if w.node is not None and abs(w.t + t_off - fleet.t) < 1e-6)
+                    def restore(uavs: list[int], record: dict[str, Any] = record) -> None:
+                        """These UAVs back on their old missions, from the node of this moment;
+                        what went wrong is recorded."""
+                        back = {}
+                        for u in uavs:
+                            m, t_off = active[u]
+                            back[u] = (m.items, next(w.seq for w in m.planned if w.node is not None
+                                                     and abs(w.t + t_off - fleet.t) < 1e-6))
+                        if not back:
+                            return
                         if o.handover == "mavlink":
-                            mavlink_handover(fleet, {u: (m.items, seq)})
+                            errs = mavlink_handover(fleet, back)
                         else:
-                            hand_over(by_id[u], m.items, seq, fleet.t)
+                            errs = {u: ("" if hand_over(by_id[u], items, seq, fleet.t) == 0
+                                        else "the vehicle refused its old mission")
+                                    for u, (items, seq) in back.items()}
+                        failed = {str(u): e for u, e in errs.items() if e}
+                        if failed:
+                            record.setdefault("restore_errors", {}).update(failed)
 
                     taken, refused = [], []
                     offered = [u for u in changed if u not in o.refuse]
@@ -300,19 +318,15 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
                                            first_seq(new_missions[u]), fleet.t) == 0
                               for u in offered}
                     for u in offered:
-                        if ok[u]:
-                            taken.append(u)
-                        else:
-                            refused.append(u)
-                            restore(u)
+                        (taken if ok[u] else refused).append(u)
+                    restore([u for u in offered if not ok[u]])
                     mixed = mixed_plan(current, r.plan, refused)
                     sep = node_separation(mixed, r.k_start)
                     record.update(vehicles_refused=refused, switched_at_s=fleet.t)
                     if refused and sep < scenario.separation:
                         # the others' new plans would come too close to a vehicle still flying
                         # its old one: they go back to their old missions, from this node
-                        for u in taken:
-                            restore(u)
+                        restore(taken)
                         record.update(vehicles_updated=[], vehicles_reverted=taken,
                                       mixed_separation_m=sep)
                     else:
@@ -337,9 +351,7 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
                     continue
                 if not settled(o, estimates):
                     continue
-                trigger = decide(o, fleet.t, last_replan, est, current, tele)
-                if trigger is None and partial_flown and fleet.t - last_replan >= o.min_interval:
-                    trigger = "the plan flown is partial (formation short): again from here"
+                trigger = decide(o, fleet.t, last_replan, est, current, tele, partial_flown)
                 if trigger is None:
                     continue
                 t_meas, states = tele.states(est.vector)
@@ -465,8 +477,9 @@ def settled(o: ReplanLoopOptions, estimates: list[tuple[float, float, float, flo
 
 
 def decide(o: ReplanLoopOptions, t: float, last_replan: float, est: Any, plan: Plan,
-           tele: _Telemetry) -> str | None:
-    """Why to replan now, or None."""
+           tele: _Telemetry, partial: bool = False) -> str | None:
+    """Why to replan now, or None. `partial`: the plan flown is a partial replan (formation
+    short), replanned again once the other conditions allow one."""
     if t < o.first_after or t - last_replan < o.min_interval or est.sigma > o.sigma_max:
         return None
     if t > plan.scenario.rendezvous_time - 4.0 * plan.scenario.step:  # too late to change much
@@ -483,4 +496,6 @@ def decide(o: ReplanLoopOptions, t: float, last_replan: float, est: Any, plan: P
         return f"predicted formation error {form:.1f} m"
     if sep < plan.scenario.separation - o.separation_slack:
         return f"predicted separation {sep:.1f} m"
+    if partial:
+        return "the plan flown is partial (formation short): again from here"
     return None

@@ -140,3 +140,20 @@ def _linear_controls(controls: np.ndarray, t: np.ndarray, fine: np.ndarray) -> n
         for c in range(3):
             out[i, :, c] = np.interp(fine, t, controls[i, :, c])
     return out
+
+
+@pytest.mark.parametrize("dt", [0.05, 0.15, 0.3, 0.7, 3.0])
+def test_integrate_foh_keeps_the_nodes_on_its_grid_for_any_step(dt):
+    # node spacing 2.1 s: not a multiple of most steps, and steps above the RK4 step too
+    s, _, _ = random_states(2, seed=11)
+    controls = np.random.default_rng(12).normal(0, 0.3, (2, 6, 3))
+    t = np.linspace(0.0, 10.5, 6)
+    times, x = dynamics.integrate_foh(s, controls, t, dt)
+    assert np.max(np.diff(times)) <= dt + 1e-9
+    nodes = np.searchsorted(times, t - 1e-9)
+    np.testing.assert_allclose(times[nodes], t)
+    state = s.copy()
+    for k in range(5):
+        state = dynamics.foh_flow(state, controls[:, k], controls[:, k + 1], 2.1, 400,
+                                  sensitivities=False)[0]
+        np.testing.assert_allclose(x[:, nodes[k + 1]], state, rtol=1e-6, atol=0.05)

@@ -56,6 +56,7 @@ def test_restricted_keeps_the_kinds_a_phase_asks_for(case):
 
 
 def test_a_kept_superset_lays_out_more_rows_and_solves_the_same_program(case):
+    from rendezvous.planner.kernel.assembly import _member
     from rendezvous.planner.solvers import ClarabelBackend
 
     s, tr, nom = case(n=4)
@@ -70,8 +71,13 @@ def test_a_kept_superset_lays_out_more_rows_and_solves_the_same_program(case):
     kept = tr.program(nom, TRUST, ALL_AVOIDANCE, active=small, keep=keep)
     assert kept.A.shape[0] == plain.A.shape[0] + sum(keep.counts) - sum(small.counts)
     assert kept.pattern != plain.pattern and kept.active_rows == plain.active_rows
-    extra = slice(plain.zero + plain.nonneg, kept.zero + kept.nonneg)
-    assert np.all(kept.b[extra][kept.b[extra] != -0.0] != 0.0)
+    # the kept rows that are not active are empty: no coefficient, right-hand side 1 (0 <= 1)
+    off = _member(keep.pairs, small.pairs, (tr.K1,)) == 0
+    assert off.any()
+    first = kept.zero + kept.nonneg - keep.counts[1]  # the pair rows come last
+    rows = np.arange(first, first + keep.counts[1])[off]
+    assert np.all(kept.b[rows] == 1.0)
+    assert kept.A.tocsr()[rows].count_nonzero() == 0
     z_plain = ClarabelBackend().solve(plain)
     z_kept = ClarabelBackend().solve(kept)
     assert z_plain.ok and z_kept.ok
@@ -84,3 +90,31 @@ def test_a_kept_superset_lays_out_more_rows_and_solves_the_same_program(case):
     backend.solve(kept)
     again = tr.program(nom, TRUST * 0.5, ALL_AVOIDANCE, active=small, keep=keep)
     assert again.pattern == kept.pattern and backend.solve(again).ok
+
+
+def test_the_scp_sets_the_solver_up_again_only_when_the_kept_rows_change(case):
+    from rendezvous.planner.scp import ScpOptions, solve_scp
+    from rendezvous.planner.solvers import ClarabelBackend
+
+    class Counting(ClarabelBackend):
+        def __init__(self) -> None:
+            super().__init__()
+            self.setups = 0
+            self.solves = 0
+
+        def solve(self, program):  # noqa: ANN001, ANN202
+            self.solves += 1
+            if self._solver is None or self._pattern != program.pattern:
+                self.setups += 1
+            return super().solve(program)
+
+    s, tr, nom = case(n=4)
+    backend = Counting()
+    res = solve_scp(tr, nom, ScpOptions(max_iterations=14), backend=backend)
+    assert backend.solves == len(res.iterations)
+    counts = [tuple(r["active_rows"]) for r in res.iterations if r["phase"] == 2]
+    changes = sum(a != b for a, b in zip(counts, counts[1:], strict=False))
+    assert changes >= 4
+    # a set-up for phase 1 and one for phase 2; then one only when the kept rows change, which
+    # is less often than the active rows do (a layout per active set would need 2 + changes)
+    assert 2 <= backend.setups < 2 + changes

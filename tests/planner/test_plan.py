@@ -140,7 +140,7 @@ def test_hierarchy_tries_the_next_assignments_and_says_what_failed(configs):
     attempts = p.info.attempts
     # the best assignment again from the Dubins guess, then the next assignments
     assert [a.rank for a in attempts] == [1, 1, 2, 3]
-    assert [a.guess for a in attempts] == [None, "dubins", None, None]
+    assert [a.guess for a in attempts] == ["timed", "dubins", "timed", "timed"]
     assert attempts[0].assignment == attempts[1].assignment
     attempts = attempts[1:]
     assert len({tuple(d["point"] for d in a.assignment) for a in attempts}) == 3
@@ -148,7 +148,7 @@ def test_hierarchy_tries_the_next_assignments_and_says_what_failed(configs):
     assert totals == sorted(totals)
     assert p.info.diagnosis and all(isinstance(d, str) for d in p.info.diagnosis)
     data = p.info.attempts[1].to_json()
-    assert data["guess"] == "dubins" and "guess" not in p.info.attempts[0].to_json()
+    assert data["guess"] == "dubins" and p.info.attempts[0].to_json()["guess"] == "timed"
     assert type(p.info.attempts[1]).from_json(data) == p.info.attempts[1]
     # without a fallback only the assignments are tried
     again = plan(s, PlanOptions(low=opts.low, max_assignments=2, fallback_guess=None))

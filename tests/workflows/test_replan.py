@@ -114,6 +114,33 @@ def test_decide_waits_for_a_certain_estimate_then_triggers_on_the_wind_change():
     assert "wind" in decide(o, 10.0, -math.inf, _estimate(5.0, 0.0), p, tele)
 
 
+def test_a_partial_plan_is_replanned_again_only_when_a_replan_may_happen():
+    s = load_scenario(config_path("paper-v-j3cub.toml")).first(3)
+    p = synthetic_plan(s, seed=1)
+    o = ReplanLoopOptions()
+    tele = _tele_at(p, 20.0)
+    calm = _estimate(0.0, 0.0)
+    assert decide(o, 20.0, -math.inf, calm, p, tele) is None  # on plan: nothing to do
+    assert "partial" in decide(o, 20.0, -math.inf, calm, p, tele, partial=True)
+    assert decide(o, 20.0, 15.0, calm, p, tele, partial=True) is None  # replanned just now
+    assert decide(o, 20.0, -math.inf, _estimate(0.0, 0.0, sigma=2.0), p, tele, True) is None
+    late = s.rendezvous_time - 2.0 * s.step
+    assert decide(o, late, -math.inf, calm, p, _tele_at(p, late), partial=True) is None
+    missing = _Telemetry(_Frame(), None)
+    missing.states = lambda wind: (20.0, {})  # no vehicle heard from: no replan to predict from
+    assert decide(o, 20.0, -math.inf, calm, p, missing, partial=True) is None
+
+
+def test_the_hand_over_is_one_of_the_known_ways():
+    from rendezvous.cli.replan import HANDOVERS as CLI_HANDOVERS
+    from rendezvous.workflows.replan import HANDOVERS
+
+    assert CLI_HANDOVERS == HANDOVERS
+    assert ReplanLoopOptions(handover="in-process").handover == "in-process"
+    with pytest.raises(ValueError, match="handover"):
+        ReplanLoopOptions(handover="mavlnk")
+
+
 def test_a_uav_off_its_plan_triggers_a_predicted_formation_miss():
     s = load_scenario(config_path("paper-v-j3cub.toml")).first(3)
     p = synthetic_plan(s, seed=1)
