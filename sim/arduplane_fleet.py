@@ -66,6 +66,7 @@ class ArduPlaneFleetOptions:
     loiter_radius: float | None = None  # m; None: 0.65 V^2 / lateral acceleration limit (>= 80 m)
     parm_files: tuple[Path, ...] | None = None  # None: those beside the binary
     setup_timeout: float = 900.0  # s of wall time for every aircraft to reach its loiter
+    params: tuple[tuple[str, float], ...] = ()  # extra parameters, over the generated ones
 
 
 def airspeed_band(scenario: Scenario) -> tuple[int, int]:
@@ -96,6 +97,7 @@ def fleet_parameters(scenario: Scenario, uav_speed: float, options: ArduPlaneFle
         "SIM_WIND_SPD": round(speed, 3), "SIM_WIND_DIR": round(came_from, 2), "SIM_WIND_TURB": 0,
         "SR0_POSITION": 10, "SR0_EXTRA1": 10, "SR0_EXTRA2": 10, "SR0_EXTRA3": 2, "SR0_EXT_STAT": 2,
         "SR1_POSITION": 2, "SR1_EXTRA1": 0, "SR1_EXTRA2": 2, "SR1_EXTRA3": 0, "SR1_EXT_STAT": 1,
+        **dict(options.params),
     }
 
 

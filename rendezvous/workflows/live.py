@@ -42,6 +42,9 @@ from rendezvous.workflows.fly import FlyError, FlyResult, _install, _say
 STREAMS = {33: 10.0, 30: 10.0, 74: 10.0, 168: 2.0, 42: 2.0}  # message id -> Hz (vehicle clock)
 HISTORY = 3.0  # s of positions (vehicle clock) needed before predicting
 FIT_WINDOW = 4.0  # s (vehicle clock) of history the turn rate is fitted on
+LOITER_WINDOW = 120.0  # s (vehicle clock) of history a loiter's circle and lap period are fitted on
+LOITER_TOLERANCE = 25.0  # m: the largest distance from the fitted circle of a loiter
+LOITER_HISTORY = 75.0  # s (vehicle clock): how long the positions of a circling vehicle are gathered
 
 
 @dataclass(frozen=True)
@@ -58,6 +61,8 @@ class LiveOptions:
     max_error: float | None = 5.0  # m: drop mission nodes while the cross-track error stays within
     # (fewer, longer legs: ArduPlane cuts corners on short ones and switches waypoints early)
     plan_attempts: int = 4  # states read and planned again while the planner does not converge
+    supervisor_options: Any = None  # rendezvous.workflows.supervisor.SupervisorOptions; None: defaults
+    mission_options: Any = None  # rendezvous.mav.missions.build.MissionOptions; None: defaults
 
 
 # ------------------------------------------------------------------------------------------------
@@ -67,14 +72,35 @@ class LiveOptions:
 def predict_state(rows: np.ndarray, wind: tuple[float, float] | None, target_boot: float, home: Any,
                   planned_wind: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
     """The plan state (x, y, h, V, chi, gamma) of a vehicle at its clock's `target_boot`, from its
-    recent positions `rows` (`rendezvous.mav.gcs.telemetry.FIX_FIELDS`): the air-relative velocity
-    turns at the rate fitted over the last FIT_WINDOW s, the vehicle drifts with `wind`, altitude
-    held. V is the air-relative speed (the aircraft's true airspeed: in a wind the planner does not
-    know, its ground speed around a loiter swings by twice the wind, which the plan could not start
-    from), chi the course of the predicted ground velocity less the planned wind."""
+    recent positions `rows` (`rendezvous.mav.gcs.telemetry.FIX_FIELDS`).
+
+    A vehicle that has flown at least one whole lap of a circle (a loiter: `loiter_fit` finds it)
+    is predicted by the lap: its motion repeats every lap period T, so the state at `target_boot`
+    is the recorded one an exact number of periods earlier (in a wind too, where a loiter holds
+    its circle over the ground and its ground speed and turn rate vary around it). Otherwise the
+    air-relative velocity turns at the rate fitted over the last FIT_WINDOW s, the vehicle drifts
+    with `wind`, altitude held. V is the air-relative speed (the aircraft's true airspeed: in a
+    wind the planner does not know, its ground speed around a loiter swings by twice the wind,
+    which the plan could not start from), chi the course of the predicted ground velocity less the
+    planned wind."""
     if len(rows) < 3:
         raise ValueError("not enough positions to predict from")
     w = np.array(wind if wind is not None else (0.0, 0.0), dtype=float)
+    loop = loiter_fit(rows, home)
+    if loop is not None:
+        period = loop[3]
+        t_last = float(rows[-1, 0])
+        n = math.ceil((target_boot - t_last) / period - 1e-9)
+        tb = target_boot - n * period
+        t = rows[:, 0]
+        x, y, h = (np.asarray(v, dtype=float)
+                   for v in geodetic_to_local(rows[:, 2], rows[:, 3], rows[:, 4], home))
+        at = [float(np.interp(tb, t, c)) for c in (x, y, h, rows[:, 5], rows[:, 6])]
+        ground = np.array(at[3:5])
+        recent = rows[rows[:, 0] >= t_last - period]
+        va = float(np.mean(np.hypot(recent[:, 5] - w[0], recent[:, 6] - w[1])))
+        rel = ground - np.asarray(planned_wind, dtype=float)
+        return np.array([at[0], at[1], at[2], va, math.atan2(rel[1], rel[0]), 0.0])
     recent = rows[rows[:, 0] >= rows[-1, 0] - FIT_WINDOW]
     if len(recent) < 3:
         recent = rows[-3:]
@@ -95,6 +121,40 @@ def predict_state(rows: np.ndarray, wind: tuple[float, float] | None, target_boo
     ground = va * np.array([math.cos(psi1), math.sin(psi1)]) + w
     rel = ground - np.asarray(planned_wind, dtype=float)
     return np.array([x0 + dn + w[0] * tau, y0 + de + w[1] * tau, h0, va, math.atan2(rel[1], rel[0]), 0.0])
+
+
+def loiter_fit(rows: np.ndarray, home: Any, window: float = LOITER_WINDOW,
+               tolerance: float = LOITER_TOLERANCE) -> tuple[float, float, float, float] | None:
+    """(north, east, radius, lap period T) of the circle a vehicle flies, from its positions over
+    the last `window` s, when they cover at least one whole lap around a circle (least squares)
+    that every position is within `tolerance` m of; None otherwise. T is the time the phase
+    around the centre took for its last whole laps (exact for any motion that repeats each lap)."""
+    recent = rows[rows[:, 0] >= rows[-1, 0] - window]
+    if len(recent) < 20:
+        return None
+    x, y, _ = (np.asarray(v, dtype=float) for v in geodetic_to_local(recent[:, 2], recent[:, 3],
+                                                                      recent[:, 4], home))
+    a = np.column_stack([2 * x, 2 * y, np.ones(len(x))])
+    sol = np.linalg.lstsq(a, x**2 + y**2, rcond=None)[0]
+    cx, cy = float(sol[0]), float(sol[1])
+    r2 = float(sol[2]) + cx**2 + cy**2
+    if r2 <= 0:
+        return None
+    radius = math.sqrt(r2)
+    if np.max(np.abs(np.hypot(x - cx, y - cy) - radius)) > tolerance:
+        return None
+    phase = np.unwrap(np.arctan2(y - cy, x - cx))
+    turned = phase - phase[-1]
+    laps = math.floor(abs(float(turned[0])) / (2 * math.pi))
+    if laps < 1:
+        return None
+    sign = 1.0 if turned[0] < 0 else -1.0  # positive: counter-clockwise seen from above (x north, y east)
+    # the instant the phase was `laps` whole turns before its last value (monotonic over the window)
+    target = -sign * laps * 2 * math.pi
+    order = np.argsort(turned * sign)
+    t_then = float(np.interp(target * sign, (turned * sign)[order], recent[order, 0]))
+    period = (float(recent[-1, 0]) - t_then) / laps
+    return cx, cy, radius, period
 
 
 def live_scenario(scenario: Scenario, states: dict[int, np.ndarray]) -> Scenario:
@@ -138,7 +198,7 @@ class _Fleet:
             link.close()
 
 
-def _connect(fleet: _Fleet, vehicles: list[Any], o: LiveOptions) -> dict[int, str]:
+def _connect(fleet: _Fleet, vehicles: list[Any], o: LiveOptions, home: Any) -> dict[int, str]:
     from rendezvous.mav.gcs.transfer import CommandError, DiscoveryError
 
     autopilots = {}
@@ -162,10 +222,24 @@ def _connect(fleet: _Fleet, vehicles: list[Any], o: LiveOptions) -> dict[int, st
             if len(rows) < 10 or rows[-1, 0] - rows[0, 0] < HISTORY:
                 short.append(uav)
         if not short:
-            return autopilots
+            break
         if time.monotonic() > deadline:
             raise FlyError(f"no position stream (GLOBAL_POSITION_INT) from UAV {', '.join(map(str, short))}")
         time.sleep(0.1)
+    # circling vehicles are predicted by the lap (predict_state): wait for a whole lap of each,
+    # at most LOITER_HISTORY s of vehicle time
+    rate = float(np.median([t.clock_rate() for t in fleet.telemetry.values()]))
+    deadline = time.monotonic() + LOITER_HISTORY / max(rate, 0.1) + 5.0
+    while time.monotonic() < deadline:
+        waiting = []
+        for u, tel in fleet.telemetry.items():
+            rows = tel.rows()
+            if loiter_fit(rows, home) is None and rows[-1, 0] - rows[0, 0] < LOITER_HISTORY:
+                waiting.append(u)
+        if not waiting:
+            break
+        time.sleep(0.25)
+    return autopilots
 
 
 def fly_live(scenario: Scenario, vehicles: list[Any], out: str | Path, plan_options: Any = None,
@@ -215,7 +289,7 @@ def _run(scenario: Scenario, vehicles: list[Any], fleet: _Fleet, o: LiveOptions,
     home = home_of(scenario.origin)
     # 1. connect
     t0 = time.perf_counter()
-    autopilots = _connect(fleet, vehicles, o)
+    autopilots = _connect(fleet, vehicles, o, home)
     bands = {v.uav: (read_airspeed_band(fleet.sessions[v.uav].channel) if autopilots[v.uav] == "ardupilot"
                      else None) for v in vehicles}
     wall["connect_s"] = time.perf_counter() - t0
@@ -246,7 +320,7 @@ def _run(scenario: Scenario, vehicles: list[Any], fleet: _Fleet, o: LiveOptions,
                        f"(status {plan.status!r}): nothing uploaded (--force flies it anyway)")
     check_exportable(plan, o.force, "the live plan")
     t0 = time.perf_counter()
-    base = resolve_formation_leg(plan, MissionOptions(max_error=o.max_error))
+    base = resolve_formation_leg(plan, replace(o.mission_options or MissionOptions(), max_error=o.max_error))
     missions: dict[int, Any] = {}
     try:
         for v in vehicles:
@@ -285,7 +359,7 @@ def _run(scenario: Scenario, vehicles: list[Any], fleet: _Fleet, o: LiveOptions,
         from rendezvous.workflows.supervisor import Supervisor
 
         supervisor = Supervisor(plan, {v.uav: missions[v.uav] for v in vehicles}, fleet.sessions,
-                                fleet.telemetry, boot0, home, bands, rates)
+                                fleet.telemetry, boot0, home, bands, rates, o.supervisor_options)
     t0 = time.perf_counter()
     tf = scenario.rendezvous_time
     ver = scenario.verify

@@ -23,7 +23,7 @@ from rendezvous.planner.guess import guess_plan
 from rendezvous.planner.scenario import load_scenario
 from rendezvous.sim.report import planned_track
 
-from rendezvous.workflows.live import predict_state
+from rendezvous.workflows.live import loiter_fit, predict_state
 from rendezvous.workflows.supervisor import Supervisor
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -57,6 +57,39 @@ def test_a_steady_loiter_is_predicted_ahead():
     assert math.hypot(s[0] - r * math.cos(a), s[1] - r * math.sin(a)) < 1.5
     assert s[3] == pytest.approx(v, abs=0.1) and s[2] == pytest.approx(600.0, abs=0.01)
     assert math.remainder(s[4] - (a + math.pi / 2), 2 * math.pi) == pytest.approx(0.0, abs=0.02)
+
+
+def test_a_loiter_in_wind_is_predicted_by_the_lap():
+    # a ground circle flown at a constant airspeed in a 5 m/s wind: ground speed and turn rate swing
+    # around the lap; a steady turn plus drift would be hundreds of metres off after 150 s
+    home = (47.397742, 8.545594, 488.0)
+    tel = VehicleTelemetry(MavlinkLink(parse_link("udpout:127.0.0.1:9")).channel(1))
+    r, va, wind = 135.0, 27.0, np.array([5.0, 0.0])
+
+    def ground_speed(a: float) -> float:  # along the clockwise tangent at phase a
+        tangent = np.array([math.sin(a), -math.cos(a)])
+        along = float(wind @ tangent)
+        cross = float(wind @ np.array([-tangent[1], tangent[0]]))
+        return along + math.sqrt(va**2 - cross**2)
+
+    a, t, dt, track = 0.3, 0.0, 0.01, []
+    while t < 200.0:
+        track.append((t, a))
+        a -= ground_speed(a) / r * dt
+        t += dt
+    track = np.array(track)
+    for t, a in track[(track[:, 0] < 45.0) & (np.arange(len(track)) % 10 == 0)]:
+        g = ground_speed(a)
+        x, y = r * math.cos(a), r * math.sin(a)
+        tel._on(gpi(100.0 + t, x, y, 600.0, g * math.sin(a), -g * math.cos(a), home))
+    target = 44.9 + 150.0
+    s = predict_state(tel.rows(), tuple(wind), 100.0 + target, home)
+    a = float(np.interp(target, track[:, 0], track[:, 1]))
+    assert math.hypot(s[0] - r * math.cos(a), s[1] - r * math.sin(a)) < 3.0
+    assert s[3] == pytest.approx(va, abs=0.3)
+    assert math.remainder(s[4] - (a - math.pi / 2), 2 * math.pi) == pytest.approx(0.0, abs=0.03)
+    fit = loiter_fit(tel.rows(), home)
+    assert fit is not None and fit[2] == pytest.approx(r, abs=1.0)
 
 
 def test_supervisor_measures_lateness_and_commands_inside_the_band():
