@@ -7,7 +7,10 @@ with the parameter files beside the binary plus one generated for the scenario
 over its altitude band (rounded outwards to whole m/s), AIRSPEED_CRUISE the UAV's start speed,
 telemetry rates for a ground station on SERIAL0 (GLOBAL_POSITION_INT 10 Hz, VFR_HUD and ATTITUDE
 10 Hz, WIND 2 Hz, MISSION_CURRENT 2 Hz), the SITL wind (SIM_WIND_SPD / SIM_WIND_DIR, the direction
-the wind comes from) and the take-off altitude.
+the wind comes from), the take-off altitude, and the navigation tuning `NAVIGATION` (the L1 period
+NAVL1_PERIOD 10 s instead of plane.parm's 15: its look-ahead, about 0.24 V x period, drops from
+about 100 m to 65 m at 27 m/s, and the cross-track error on the planned turns from 10-30 m to
+under 6 m). `ArduPlaneFleetOptions.params` override any of them.
 
 Then, over SERIAL1 (TCP 5762 + 10 N, so that SERIAL0 stays free for the user's ground station),
 each aircraft is set up in its own thread: wait for the mission store, arm (retried until the GPS
@@ -55,6 +58,7 @@ MODE_NAMES = {0: "MANUAL", 1: "CIRCLE", 2: "STABILIZE", 5: "FBWA", 6: "FBWB", 10
 HOLD_DISTANCE = 60.0  # m off the loiter circle (horizontal) and ...
 HOLD_ALTITUDE = 15.0  # m off its altitude count as holding ...
 HOLD_SETTLE = 20.0  # s (simulated) in a row
+NAVIGATION = {"NAVL1_PERIOD": 10.0}  # s (plane.parm: 15), see the module docstring
 
 
 @dataclass(frozen=True)
@@ -97,7 +101,7 @@ def fleet_parameters(scenario: Scenario, uav_speed: float, options: ArduPlaneFle
         "SIM_WIND_SPD": round(speed, 3), "SIM_WIND_DIR": round(came_from, 2), "SIM_WIND_TURB": 0,
         "SR0_POSITION": 10, "SR0_EXTRA1": 10, "SR0_EXTRA2": 10, "SR0_EXTRA3": 2, "SR0_EXT_STAT": 2,
         "SR1_POSITION": 2, "SR1_EXTRA1": 0, "SR1_EXTRA2": 2, "SR1_EXTRA3": 0, "SR1_EXT_STAT": 1,
-        **dict(options.params),
+        **NAVIGATION, **dict(options.params),
     }
 
 

@@ -60,6 +60,8 @@ class SupervisorOptions:
     refresh: float = 2.0  # s (vehicle clock)
     min_interval: float = 0.25  # s (vehicle clock)
     gap: float = 1.5  # s (ours) without a position: a telemetry gap
+    integral: float | None = None  # s, integral time of the lateness (None: proportional only)
+    integral_limit: float = 1.0  # s, largest lateness the integral may add
 
 
 @dataclass
@@ -78,6 +80,8 @@ class _Track:
     acked: int = 0
     refused: int = 0
     in_gap: bool = False
+    integral: float = 0.0  # s, the integral term's lateness
+    stepped_at: float | None = None  # vehicle clock since the start of the last step
     gaps: int = 0
     longest_gap: float = 0.0
     history: list[tuple[float, float, float, float]] = field(default_factory=list)  # t, d, ref error, cmd
@@ -156,8 +160,12 @@ class Supervisor:
         g_now = float(np.interp(tau, tr.t, tr.g))
         late_eff = late + o.lag * (1.0 - v_along / max(g_now, 1.0))
         cmd_tas = None
+        if o.integral is not None and tr.stepped_at is not None and t > tr.stepped_at:
+            tr.integral += (t - tr.stepped_at) * late / o.integral
+            tr.integral = min(max(tr.integral, -o.integral_limit), o.integral_limit)
+        tr.stepped_at = t
         if tr.band is not None:
-            g = g_ref * (1.0 + late_eff / o.horizon)
+            g = g_ref * (1.0 + (late_eff + tr.integral) / o.horizon)
             w = np.array(wind if wind is not None else (0.0, 0.0))
             normal = np.array([-tangent[1], tangent[0]])
             cmd_tas = math.hypot(g - float(w @ tangent), float(w @ normal))

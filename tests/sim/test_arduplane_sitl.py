@@ -18,7 +18,7 @@ from rendezvous.mav.gcs.vehicles import load_vehicles
 from rendezvous.mav.missions.geodesy import geodetic_to_local, home_of
 from rendezvous.planner.scenario import load_scenario
 from rendezvous.sim.arduplane import find_arduplane, why_no_arduplane
-from rendezvous.sim.arduplane_fleet import airspeed_band
+from rendezvous.sim.arduplane_fleet import ArduPlaneFleetOptions, airspeed_band, fleet_parameters
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = ROOT / "configs" / "paper-v-j3cub.toml"
@@ -46,6 +46,16 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, run_cli, monkeypatch):
 def test_airspeed_band_holds_the_scenario_limits_as_eas():
     s = load_scenario(SCENARIO)  # 20..40 m/s true at 688..1288 m AMSL
     assert airspeed_band(s) == (18, 39)
+
+
+def test_fleet_parameters_tighten_the_navigation_and_take_overrides():
+    s = load_scenario(SCENARIO)
+    p = fleet_parameters(s, 27.0, ArduPlaneFleetOptions(binary=Path("arduplane"), wind=(5.0, 0.0)))
+    assert p["NAVL1_PERIOD"] == 10.0 and (p["AIRSPEED_MIN"], p["AIRSPEED_MAX"]) == (18, 39)
+    assert p["SIM_WIND_SPD"] == 5.0 and p["SIM_WIND_DIR"] == 180.0  # from the south
+    p = fleet_parameters(s, 27.0, ArduPlaneFleetOptions(binary=Path("arduplane"),
+                                                        params=(("NAVL1_PERIOD", 15.0), ("WP_RADIUS", 30.0))))
+    assert p["NAVL1_PERIOD"] == 15.0 and p["WP_RADIUS"] == 30.0
 
 
 @pytest.mark.slow
