@@ -24,7 +24,7 @@ from rendezvous.planner.scenario import load_scenario
 from rendezvous.sim.report import planned_track
 
 from rendezvous.workflows.live import loiter_fit, predict_state
-from rendezvous.workflows.supervisor import Supervisor
+from rendezvous.workflows.supervisor import Supervisor, SupervisorOptions
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -146,3 +146,31 @@ def test_supervisor_measures_lateness_and_commands_inside_the_band():
     finally:
         link.close()
         rx.close()
+
+
+def test_the_integral_removes_a_steady_lateness_the_proportional_term_leaves():
+    scenario = load_scenario(ROOT / "configs" / "paper-v-arduplane.toml").first(1)
+    plan = guess_plan(scenario, assign(scenario))
+    missions = build_missions(plan, MissionOptions(autopilot="ardupilot"))
+    home = home_of(scenario.origin)
+    link = MavlinkLink(parse_link("udpout:127.0.0.1:9"), heartbeat=False).open()
+    try:
+        t_plan, states = planned_track(plan, 0.1)
+        commands = {}
+        for integral in (None, 10.0):
+            session = Session(link.channel(1))
+            tel = VehicleTelemetry(session.channel)
+            sup = Supervisor(plan, missions, {1: session}, {1: tel}, {1: 100.0}, home,
+                             {1: AirspeedBand(18.0, 33.0)}, {1: 1.0},
+                             SupervisorOptions(integral=integral, slew=100.0))
+            for k in range(150):  # 0.3 s behind the plan, steadily, for 15 s
+                t = 20.0 + 0.1 * k
+                s = np.array([np.interp(t - 0.3, t_plan, states[0, :, c]) for c in range(6)])
+                tel._on(gpi(100.0 + t, s[0], s[1], s[2], s[3] * math.cos(s[4]), s[3] * math.sin(s[4]), home))
+                sup.step()
+            commands[integral] = sup.tracks[1].command
+            assert sup.tracks[1].integral == pytest.approx(0.0 if integral is None else 0.45, abs=0.05)
+            tel.close()
+        assert commands[10.0] > commands[None] + 0.3  # late: the integral asks for more speed
+    finally:
+        link.close()
