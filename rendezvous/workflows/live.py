@@ -4,14 +4,17 @@
 or `rendezvous sitl --backend arduplane`):
 1. connects to every vehicle (one link per connection, kept open for the whole run), asks for
    its position, attitude, VFR_HUD, WIND and MISSION_CURRENT streams and reads ArduPlane's
-   AIRSPEED_MIN..MAX; waits for a few seconds of positions of each;
+   AIRSPEED_MIN..MAX; waits for a few seconds of positions of each, and for a whole lap of each
+   vehicle that circles (at most LOITER_HISTORY s of vehicle time);
 2. reads every state and predicts each `lead` seconds (vehicle clock) ahead to a common start
-   instant (`predict_state`: a steady turn in the air plus the wind the vehicle reports);
+   instant (`predict_state`: a circling vehicle by the lap, its state a whole number of lap
+   periods earlier; otherwise a steady turn in the air plus the wind the vehicle reports);
 3. plans the scenario with its start states replaced by the predicted ones (`live_scenario`;
    from newer states again, up to `plan_attempts` times, while the planner does not converge:
-   aircraft circling in loiters start on any heading), checks the plan (converged unless forced,
-   within the limits), builds every mission for its vehicle (ArduPlane: EAS inside its band, no
-   ground-speed items) and exports them;
+   aircraft circling in loiters start on any heading; a plan that did not converge but is
+   flyable within an in-flight replan's tolerances, `flyable_faults`, is flown), checks the plan
+   (converged or flyable unless forced, within the limits), builds every mission for its vehicle
+   (ArduPlane: EAS inside its band, no ground-speed items) and exports them;
 4. uploads and verifies them all (`rendezvous.mav.gcs.upload.upload_all` on the same links) and
    starts them together at the predicted instant (the start gate opens then);
 5. records the flight from telemetry (`rendezvous.workflows.live_log`) until every UAV is
@@ -61,6 +64,7 @@ class LiveOptions:
     max_error: float | None = 5.0  # m: drop mission nodes while the cross-track error stays within
     # (fewer, longer legs: ArduPlane cuts corners on short ones and switches waypoints early)
     plan_attempts: int = 4  # states read and planned again while the planner does not converge
+    accept_flyable: bool = True  # fly a plan that did not converge but is flyable (`flyable_faults`)
     supervisor_options: Any = None  # rendezvous.workflows.supervisor.SupervisorOptions; None: defaults
     mission_options: Any = None  # rendezvous.mav.missions.build.MissionOptions; None: defaults
 
@@ -155,6 +159,39 @@ def loiter_fit(rows: np.ndarray, home: Any, window: float = LOITER_WINDOW,
     t_then = float(np.interp(target * sign, (turned * sign)[order], recent[order, 0]))
     period = (float(recent[-1, 0]) - t_then) / laps
     return cx, cy, radius, period
+
+
+def flyable_faults(plan: Any) -> list[str]:
+    """Why a plan that did not converge may not be flown anyway (empty: it may). The tolerances
+    are those of an in-flight replan's 'flyable' status (`rendezvous.planner.replan.ReplanOptions`):
+    position defect, bounds, separation and obstacle violations at the nodes, energy rate, and the
+    re-integrated (fine-grid) formation error, separation shortfall and obstacle clearance."""
+    from rendezvous.planner.replan import ReplanOptions
+
+    t = ReplanOptions()
+    info = plan.info
+    v = dict(info.violations or {}) if info is not None else {}
+    fine = info.fine_check if info is not None else None
+    if not v or fine is None:
+        return ["the plan carries no violation figures"]
+    out = []
+    checks = (("defect_position_m", t.flyable_defect, "position defect", "m"),
+              ("state", t.flyable_violation, "bounds violation", ""),
+              ("separation", t.flyable_violation, "separation violation", "m"),
+              ("obstacle", t.flyable_violation, "obstacle violation", "m"),
+              ("energy", t.flyable_energy, "energy-rate excess", "m/s^2"))
+    for key, limit, what, unit in checks:
+        value = float(v.get(key, 0.0))
+        if not value <= limit:
+            out.append(f"{what} {value:.3g} {unit} over {limit:g}".replace("  ", " "))
+    if not fine.formation_error_m <= t.flyable_formation:
+        out.append(f"fine-grid formation error {fine.formation_error_m:.2f} m over {t.flyable_formation:g}")
+    if not fine.separation_shortfall_m <= t.flyable_violation:
+        out.append(f"fine-grid separation {fine.separation_shortfall_m:.2f} m short")
+    margin = plan.scenario.limits.obstacle_margin
+    if fine.min_clearance_m is not None and not fine.min_clearance_m >= margin - t.flyable_violation:
+        out.append(f"fine-grid obstacle clearance {fine.min_clearance_m:.2f} m (margin {margin:g})")
+    return out
 
 
 def live_scenario(scenario: Scenario, states: dict[int, np.ndarray]) -> Scenario:
@@ -296,6 +333,7 @@ def _run(scenario: Scenario, vehicles: list[Any], fleet: _Fleet, o: LiveOptions,
 
     # 2.-3. read, predict and plan (again from newer states while the planner does not converge)
     t0 = time.perf_counter()
+    accepted = "forced"
     for attempt in range(1, o.plan_attempts + 1):
         read_at = time.monotonic()
         rates = {u: t.clock_rate() for u, t in fleet.telemetry.items()}
@@ -311,14 +349,23 @@ def _run(scenario: Scenario, vehicles: list[Any], fleet: _Fleet, o: LiveOptions,
         _say(o, plan_summary(plan))
         if plan.converged or o.force:
             break
-        _say(o, f"the planner did not converge from these states (status {plan.status!r}, try {attempt} "
-                f"of {o.plan_attempts})")
+        faults = flyable_faults(plan) if o.accept_flyable else ["not asked"]
+        if not faults:
+            accepted = "flyable"
+            _say(o, f"the planner did not converge from these states (status {plan.status!r}) but the plan "
+                    "is flyable (within the replanning tolerances): flying it")
+            break
+        _say(o, f"the planner did not converge from these states (status {plan.status!r}; not flyable: "
+                f"{'; '.join(faults)}; try {attempt} of {o.plan_attempts})")
     wall["plan_s"] = time.perf_counter() - t0
     wall["plan_attempts"] = attempt
-    if not plan.converged and not o.force:
+    if not plan.converged and not o.force and accepted != "flyable":
         raise FlyError(f"the planner did not converge from the live states in {o.plan_attempts} tries "
                        f"(status {plan.status!r}): nothing uploaded (--force flies it anyway)")
-    check_exportable(plan, o.force, "the live plan")
+    if plan.converged:
+        accepted = "converged"
+    for reason in check_exportable(plan, o.force or accepted == "flyable", "the live plan"):
+        _say(o, f"warning: {reason}")
     t0 = time.perf_counter()
     base = resolve_formation_leg(plan, replace(o.mission_options or MissionOptions(), max_error=o.max_error))
     missions: dict[int, Any] = {}
@@ -395,6 +442,7 @@ def _run(scenario: Scenario, vehicles: list[Any], fleet: _Fleet, o: LiveOptions,
     planned = planned_track(plan, 1.0 / log.rate)
     flight = {"live": True, "airframe": "ArduPlane SITL or real aircraft (live)",
               "vehicle_clock_rate": rate, "lead_s": o.lead, "start_late_s": late,
+              "plan_accepted": accepted, "plan_attempts": attempt,
               "planned_wind_mps": list(plan.scenario.wind),
               "reported_wind_mps": {str(u): t.wind for u, t in fleet.telemetry.items()},
               "airspeed_band_mps_eas": {str(u): None if b is None else [b.minimum, b.maximum]

@@ -1,7 +1,9 @@
 """The live prediction and the time-on-target supervisor on real MAVLink messages (no SITL): a
-steady loiter is predicted ahead to within a metre, lateness is measured along the plan's path,
-commands go out as DO_CHANGE_SPEED over a real UDP link inside the band, a vehicle without a band is
-only watched, and a telemetry gap stops the commands and is reported."""
+steady turn is predicted ahead to within a metre and a loiter in wind by the lap to within a few,
+lateness is measured along the plan's path, commands go out as DO_CHANGE_SPEED over a real UDP link
+inside the band, a vehicle without a band is only watched, a telemetry gap stops the commands and
+is reported, the integral term removes a steady lateness, and a plan that did not converge is
+flown only when it is flyable."""
 
 from __future__ import annotations
 
@@ -174,3 +176,29 @@ def test_the_integral_removes_a_steady_lateness_the_proportional_term_leaves():
         assert commands[10.0] > commands[None] + 0.3  # late: the integral asks for more speed
     finally:
         link.close()
+
+
+def test_a_plan_that_did_not_converge_is_flown_only_when_flyable():
+    from dataclasses import replace
+
+    from rendezvous.planner.plan_info import FineCheckSummary
+
+    from rendezvous.workflows.live import flyable_faults
+
+    scenario = load_scenario(ROOT / "configs" / "paper-v-arduplane.toml").first(2)
+    plan = guess_plan(scenario, assign(scenario))
+    assert flyable_faults(plan) == ["the plan carries no violation figures"]
+    fine = FineCheckSummary(dt=0.05, node_error_m=0.01, formation_error_m=1.2, zone_excess_m=0.0,
+                            min_separation_m=108.0, separation_at=(0, 1, 120.0), separation_shortfall_m=0.0,
+                            min_clearance_m=12.0, clearance_at=(0, 1, 20.0),
+                            bound_excess={"altitude": 0.0, "speed": 0.1, "flight_path_angle": 0.0},
+                            energy_excess=0.0)
+    small = {"defect": 1e-3, "defect_position_m": 1.5, "state": 0.2, "control": 0.0, "obstacle": 0.1,
+             "separation": 0.3, "energy": 0.01}
+    close = replace(plan, status="max_iterations", info=replace(plan.info, violations=small, fine_check=fine))
+    assert flyable_faults(close) == []
+    far = replace(close, info=replace(close.info, violations={**small, "defect_position_m": 40.0},
+                                      fine_check=replace(fine, formation_error_m=9.0)))
+    faults = flyable_faults(far)
+    assert len(faults) == 2 and "position defect 40 m over 3" in faults[0]
+    assert "formation error 9.00 m" in faults[1]
