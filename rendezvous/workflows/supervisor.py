@@ -17,9 +17,12 @@ times a second (`period`, vehicle clock), does for every vehicle:
    commanded before they are due;
 4. the ground speed that removes that lateness over `horizon` s, g = g_ref (1 + d_eff / horizon),
    turned into an airspeed with the wind the vehicle reports (WIND: crab to hold the track,
-   airspeed = |g t - w_along, -w_cross|), into EAS at its altitude (VFR_HUD-free ISA), kept inside
-   its AIRSPEED_MIN..MAX less `margin` and the scenario's speed limits, and changed by at most
-   `slew` m/s per second (the energy-rate limits: no step the aircraft cannot fly);
+   airspeed = |g t - w_along, -w_cross|, t the reference's course `lag` s ahead, where the
+   aircraft will be when its airspeed has followed: turning downwind it slows before the turn),
+   into EAS at its altitude (VFR_HUD-free ISA), kept inside its AIRSPEED_MIN..MAX less `margin`
+   and the scenario's speed limits, and changed by at most `slew` m/s per second (the energy-rate
+   limits: no step the aircraft cannot fly); with `integral` set, the lateness integrated over
+   that time is added to d_eff (at most `integral_limit`);
 5. MAV_CMD_DO_CHANGE_SPEED (airspeed) over COMMAND_LONG, without waiting for its COMMAND_ACK (the
    acks are counted): when the command moved by more than `deadband`, when the vehicle moved to
    another mission item (its DO_CHANGE_SPEED items reset the airspeed), or every `refresh` s; at
@@ -60,6 +63,7 @@ class SupervisorOptions:
     refresh: float = 2.0  # s (vehicle clock)
     min_interval: float = 0.25  # s (vehicle clock)
     gap: float = 1.5  # s (ours) without a position: a telemetry gap
+    wind_ahead: bool = True  # the wind triangle on the course `lag` s ahead (not the current one)
     integral: float | None = None  # s, integral time of the lateness (None: proportional only)
     integral_limit: float = 1.0  # s, largest lateness the integral may add
 
@@ -167,8 +171,9 @@ class Supervisor:
         if tr.band is not None:
             g = g_ref * (1.0 + (late_eff + tr.integral) / o.horizon)
             w = np.array(wind if wind is not None else (0.0, 0.0))
-            normal = np.array([-tangent[1], tangent[0]])
-            cmd_tas = math.hypot(g - float(w @ tangent), float(w @ normal))
+            ahead = self._tangent_at(tr, tau + o.lag) if o.wind_ahead else tangent
+            normal = np.array([-ahead[1], ahead[0]])
+            cmd_tas = math.hypot(g - float(w @ ahead), float(w @ normal))
             lo, hi = tr.speed_limits
             cmd_tas = min(max(cmd_tas, lo), hi)
             eas = float(eas_from_tas(cmd_tas, last[4]))
@@ -183,6 +188,14 @@ class Supervisor:
                 self._send(u, eas)
                 tr.command, tr.sent_at, tr.sent_seq = eas, t, seq
         tr.history.append((t, late, float(np.linalg.norm(pos - ref_now)), tr.command or math.nan))
+
+    @staticmethod
+    def _tangent_at(tr: _Track, tau: float) -> np.ndarray:
+        """Unit horizontal tangent of the reference at its planned time `tau`."""
+        k = min(max(int(np.searchsorted(tr.t, tau)) - 1, 0), len(tr.t) - 2)
+        d = tr.p[k + 1, :2] - tr.p[k, :2]
+        n = float(np.hypot(d[0], d[1]))
+        return d / n if n > 1e-9 else np.array([1.0, 0.0])
 
     def _project(self, tr: _Track, pos: np.ndarray, t: float) -> tuple[float, int, np.ndarray]:
         """(planned time, segment index, unit tangent) of the point of the reference nearest to

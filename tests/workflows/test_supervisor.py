@@ -202,3 +202,16 @@ def test_a_plan_that_did_not_converge_is_flown_only_when_flyable():
     faults = flyable_faults(far)
     assert len(faults) == 2 and "position defect 40 m over 3" in faults[0]
     assert "formation error 9.00 m" in faults[1]
+
+
+def test_the_wind_triangle_uses_the_course_a_lag_ahead():
+    from rendezvous.workflows.supervisor import _Track
+
+    t = np.arange(0.0, 20.0, 1.0)
+    east = np.column_stack([np.zeros(10), 25.0 * np.arange(10), np.zeros(10)])  # east for 10 s ...
+    north = np.column_stack([25.0 * np.arange(1, 11), np.full(10, 225.0), np.zeros(10)])  # ... then north
+    tr = _Track(uav=1, t=t, p=np.vstack([east, north]), g=np.full(20, 25.0), speed_limits=(20.0, 33.0),
+                band=None)
+    assert Supervisor._tangent_at(tr, 3.0) == pytest.approx([0.0, 1.0])
+    assert Supervisor._tangent_at(tr, 3.0 + SupervisorOptions().lag + 4.0) == pytest.approx([1.0, 0.0])
+    assert Supervisor._tangent_at(tr, 99.0) == pytest.approx([1.0, 0.0])  # past the end: the last leg
