@@ -17,8 +17,8 @@ times a second (`period`, vehicle clock), does for every vehicle:
    commanded before they are due;
 4. the ground speed that removes that lateness over `horizon` s, g = g_ref (1 + d_eff / horizon),
    turned into an airspeed with the wind the vehicle reports (WIND: crab to hold the track,
-   airspeed = |g t - w_along, -w_cross|, t the reference's course `lag` s ahead, where the
-   aircraft will be when its airspeed has followed: turning downwind it slows before the turn),
+   airspeed = |g t - w_along, -w_cross|, t the reference's course where the aircraft is, or with
+   `wind_ahead` the course `lag` s ahead),
    into EAS at its altitude (VFR_HUD-free ISA), kept inside its AIRSPEED_MIN..MAX less `margin`
    and the scenario's speed limits, and changed by at most `slew` m/s per second (the energy-rate
    limits: no step the aircraft cannot fly); with `integral` set, the lateness integrated over
@@ -63,7 +63,8 @@ class SupervisorOptions:
     refresh: float = 2.0  # s (vehicle clock)
     min_interval: float = 0.25  # s (vehicle clock)
     gap: float = 1.5  # s (ours) without a position: a telemetry gap
-    wind_ahead: bool = True  # the wind triangle on the course `lag` s ahead (not the current one)
+    wind_ahead: bool = False  # the wind triangle on the reference's course `lag` s ahead instead of
+    # the current one (measured in a 5 m/s wind: late after the turns downwind, so off by default)
     integral: float | None = None  # s, integral time of the lateness (None: proportional only)
     integral_limit: float = 1.0  # s, largest lateness the integral may add
 
@@ -259,5 +260,17 @@ class Supervisor:
                 "lateness_s_max_after_30s": float(np.abs(after[:, 1]).max()) if len(after) else None,
                 "lateness_s_at_rendezvous": (float(np.interp(self.tf, hist[:, 0], hist[:, 1]))
                                              if len(hist) else None),
+                # once a second: t (s since the start), lateness (s), last EAS command (m/s, None: none)
+                "history": [[round(float(h[0]), 2), round(float(h[1]), 3),
+                             None if math.isnan(h[3]) else round(float(h[3]), 2)]
+                            for h in _every(hist, 1.0)],
             }
         return out
+
+
+def _every(hist: np.ndarray, step: float) -> np.ndarray:
+    """The rows of `hist` (time in column 0) at most one per `step` s."""
+    if not len(hist):
+        return hist
+    keep = np.diff(np.floor(hist[:, 0] / step), prepend=-np.inf) > 0
+    return hist[keep]
