@@ -152,7 +152,7 @@ def loiter_fit(rows: np.ndarray, home: Any, window: float = LOITER_WINDOW,
     laps = math.floor(abs(float(turned[0])) / (2 * math.pi))
     if laps < 1:
         return None
-    sign = 1.0 if turned[0] < 0 else -1.0  # positive: counter-clockwise seen from above (x north, y east)
+    sign = 1.0 if turned[0] < 0 else -1.0  # +1: the bearing from the centre grows (clockwise from above)
     # the instant the phase was `laps` whole turns before its last value (monotonic over the window)
     target = -sign * laps * 2 * math.pi
     order = np.argsort(turned * sign)

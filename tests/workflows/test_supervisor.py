@@ -68,7 +68,7 @@ def test_a_loiter_in_wind_is_predicted_by_the_lap():
     tel = VehicleTelemetry(MavlinkLink(parse_link("udpout:127.0.0.1:9")).channel(1))
     r, va, wind = 135.0, 27.0, np.array([5.0, 0.0])
 
-    def ground_speed(a: float) -> float:  # along the clockwise tangent at phase a
+    def ground_speed(a: float) -> float:  # at bearing a from the centre, flying with a decreasing
         tangent = np.array([math.sin(a), -math.cos(a)])
         along = float(wind @ tangent)
         cross = float(wind @ np.array([-tangent[1], tangent[0]]))
