@@ -17,9 +17,12 @@ times a second (`period`, vehicle clock), does for every vehicle:
    commanded before they are due;
 4. the ground speed that removes that lateness over `horizon` s, g = g_ref (1 + d_eff / horizon),
    turned into an airspeed with the wind the vehicle reports (WIND: crab to hold the track,
-   airspeed = |g t - w_along, -w_cross|), into EAS at its altitude (VFR_HUD-free ISA), kept inside
-   its AIRSPEED_MIN..MAX less `margin` and the scenario's speed limits, and changed by at most
-   `slew` m/s per second (the energy-rate limits: no step the aircraft cannot fly);
+   airspeed = |g t - w_along, -w_cross|, t the reference's course where the aircraft is, or with
+   `wind_ahead` the course `lag` s ahead),
+   into EAS at its altitude (VFR_HUD-free ISA), kept inside its AIRSPEED_MIN..MAX less `margin`
+   and the scenario's speed limits, and changed by at most `slew` m/s per second (the energy-rate
+   limits: no step the aircraft cannot fly); with `integral` set, the lateness integrated over
+   that time is added to d_eff (at most `integral_limit`);
 5. MAV_CMD_DO_CHANGE_SPEED (airspeed) over COMMAND_LONG, without waiting for its COMMAND_ACK (the
    acks are counted): when the command moved by more than `deadband`, when the vehicle moved to
    another mission item (its DO_CHANGE_SPEED items reset the airspeed), or every `refresh` s; at
@@ -60,6 +63,10 @@ class SupervisorOptions:
     refresh: float = 2.0  # s (vehicle clock)
     min_interval: float = 0.25  # s (vehicle clock)
     gap: float = 1.5  # s (ours) without a position: a telemetry gap
+    wind_ahead: bool = False  # the wind triangle on the reference's course `lag` s ahead instead of
+    # the current one (measured in a 5 m/s wind: late after the turns downwind, so off by default)
+    integral: float | None = None  # s, integral time of the lateness (None: proportional only)
+    integral_limit: float = 1.0  # s, largest lateness the integral may add
 
 
 @dataclass
@@ -78,6 +85,8 @@ class _Track:
     acked: int = 0
     refused: int = 0
     in_gap: bool = False
+    integral: float = 0.0  # s, the integral term's lateness
+    stepped_at: float | None = None  # vehicle clock since the start of the last step
     gaps: int = 0
     longest_gap: float = 0.0
     history: list[tuple[float, float, float, float]] = field(default_factory=list)  # t, d, ref error, cmd
@@ -156,11 +165,16 @@ class Supervisor:
         g_now = float(np.interp(tau, tr.t, tr.g))
         late_eff = late + o.lag * (1.0 - v_along / max(g_now, 1.0))
         cmd_tas = None
+        if o.integral is not None and tr.stepped_at is not None and t > tr.stepped_at:
+            tr.integral += (t - tr.stepped_at) * late / o.integral
+            tr.integral = min(max(tr.integral, -o.integral_limit), o.integral_limit)
+        tr.stepped_at = t
         if tr.band is not None:
-            g = g_ref * (1.0 + late_eff / o.horizon)
+            g = g_ref * (1.0 + (late_eff + tr.integral) / o.horizon)
             w = np.array(wind if wind is not None else (0.0, 0.0))
-            normal = np.array([-tangent[1], tangent[0]])
-            cmd_tas = math.hypot(g - float(w @ tangent), float(w @ normal))
+            ahead = self._tangent_at(tr, tau + o.lag) if o.wind_ahead else tangent
+            normal = np.array([-ahead[1], ahead[0]])
+            cmd_tas = math.hypot(g - float(w @ ahead), float(w @ normal))
             lo, hi = tr.speed_limits
             cmd_tas = min(max(cmd_tas, lo), hi)
             eas = float(eas_from_tas(cmd_tas, last[4]))
@@ -175,6 +189,14 @@ class Supervisor:
                 self._send(u, eas)
                 tr.command, tr.sent_at, tr.sent_seq = eas, t, seq
         tr.history.append((t, late, float(np.linalg.norm(pos - ref_now)), tr.command or math.nan))
+
+    @staticmethod
+    def _tangent_at(tr: _Track, tau: float) -> np.ndarray:
+        """Unit horizontal tangent of the reference at its planned time `tau`."""
+        k = min(max(int(np.searchsorted(tr.t, tau)) - 1, 0), len(tr.t) - 2)
+        d = tr.p[k + 1, :2] - tr.p[k, :2]
+        n = float(np.hypot(d[0], d[1]))
+        return d / n if n > 1e-9 else np.array([1.0, 0.0])
 
     def _project(self, tr: _Track, pos: np.ndarray, t: float) -> tuple[float, int, np.ndarray]:
         """(planned time, segment index, unit tangent) of the point of the reference nearest to
@@ -238,5 +260,17 @@ class Supervisor:
                 "lateness_s_max_after_30s": float(np.abs(after[:, 1]).max()) if len(after) else None,
                 "lateness_s_at_rendezvous": (float(np.interp(self.tf, hist[:, 0], hist[:, 1]))
                                              if len(hist) else None),
+                # once a second: t (s since the start), lateness (s), last EAS command (m/s, None: none)
+                "history": [[round(float(h[0]), 2), round(float(h[1]), 3),
+                             None if math.isnan(h[3]) else round(float(h[3]), 2)]
+                            for h in _every(hist, 1.0)],
             }
         return out
+
+
+def _every(hist: np.ndarray, step: float) -> np.ndarray:
+    """The rows of `hist` (time in column 0) at most one per `step` s."""
+    if not len(hist):
+        return hist
+    keep = np.diff(np.floor(hist[:, 0] / step), prepend=-np.inf) > 0
+    return hist[keep]

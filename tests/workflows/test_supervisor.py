@@ -1,7 +1,9 @@
 """The live prediction and the time-on-target supervisor on real MAVLink messages (no SITL): a
-steady loiter is predicted ahead to within a metre, lateness is measured along the plan's path,
-commands go out as DO_CHANGE_SPEED over a real UDP link inside the band, a vehicle without a band is
-only watched, and a telemetry gap stops the commands and is reported."""
+steady turn is predicted ahead to within a metre and a loiter in wind by the lap to within a few,
+lateness is measured along the plan's path, commands go out as DO_CHANGE_SPEED over a real UDP link
+inside the band, a vehicle without a band is only watched, a telemetry gap stops the commands and
+is reported, the integral term removes a steady lateness, and a plan that did not converge is
+flown only when it is flyable."""
 
 from __future__ import annotations
 
@@ -23,8 +25,8 @@ from rendezvous.planner.guess import guess_plan
 from rendezvous.planner.scenario import load_scenario
 from rendezvous.sim.report import planned_track
 
-from rendezvous.workflows.live import predict_state
-from rendezvous.workflows.supervisor import Supervisor
+from rendezvous.workflows.live import loiter_fit, predict_state
+from rendezvous.workflows.supervisor import Supervisor, SupervisorOptions
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -57,6 +59,39 @@ def test_a_steady_loiter_is_predicted_ahead():
     assert math.hypot(s[0] - r * math.cos(a), s[1] - r * math.sin(a)) < 1.5
     assert s[3] == pytest.approx(v, abs=0.1) and s[2] == pytest.approx(600.0, abs=0.01)
     assert math.remainder(s[4] - (a + math.pi / 2), 2 * math.pi) == pytest.approx(0.0, abs=0.02)
+
+
+def test_a_loiter_in_wind_is_predicted_by_the_lap():
+    # a ground circle flown at a constant airspeed in a 5 m/s wind: ground speed and turn rate swing
+    # around the lap; a steady turn plus drift would be hundreds of metres off after 150 s
+    home = (47.397742, 8.545594, 488.0)
+    tel = VehicleTelemetry(MavlinkLink(parse_link("udpout:127.0.0.1:9")).channel(1))
+    r, va, wind = 135.0, 27.0, np.array([5.0, 0.0])
+
+    def ground_speed(a: float) -> float:  # at bearing a from the centre, flying with a decreasing
+        tangent = np.array([math.sin(a), -math.cos(a)])
+        along = float(wind @ tangent)
+        cross = float(wind @ np.array([-tangent[1], tangent[0]]))
+        return along + math.sqrt(va**2 - cross**2)
+
+    a, t, dt, track = 0.3, 0.0, 0.01, []
+    while t < 200.0:
+        track.append((t, a))
+        a -= ground_speed(a) / r * dt
+        t += dt
+    track = np.array(track)
+    for t, a in track[(track[:, 0] < 45.0) & (np.arange(len(track)) % 10 == 0)]:
+        g = ground_speed(a)
+        x, y = r * math.cos(a), r * math.sin(a)
+        tel._on(gpi(100.0 + t, x, y, 600.0, g * math.sin(a), -g * math.cos(a), home))
+    target = 44.9 + 150.0
+    s = predict_state(tel.rows(), tuple(wind), 100.0 + target, home)
+    a = float(np.interp(target, track[:, 0], track[:, 1]))
+    assert math.hypot(s[0] - r * math.cos(a), s[1] - r * math.sin(a)) < 3.0
+    assert s[3] == pytest.approx(va, abs=0.3)
+    assert math.remainder(s[4] - (a - math.pi / 2), 2 * math.pi) == pytest.approx(0.0, abs=0.03)
+    fit = loiter_fit(tel.rows(), home)
+    assert fit is not None and fit[2] == pytest.approx(r, abs=1.0)
 
 
 def test_supervisor_measures_lateness_and_commands_inside_the_band():
@@ -113,3 +148,70 @@ def test_supervisor_measures_lateness_and_commands_inside_the_band():
     finally:
         link.close()
         rx.close()
+
+
+def test_the_integral_removes_a_steady_lateness_the_proportional_term_leaves():
+    scenario = load_scenario(ROOT / "configs" / "paper-v-arduplane.toml").first(1)
+    plan = guess_plan(scenario, assign(scenario))
+    missions = build_missions(plan, MissionOptions(autopilot="ardupilot"))
+    home = home_of(scenario.origin)
+    link = MavlinkLink(parse_link("udpout:127.0.0.1:9"), heartbeat=False).open()
+    try:
+        t_plan, states = planned_track(plan, 0.1)
+        commands = {}
+        for integral in (None, 10.0):
+            session = Session(link.channel(1))
+            tel = VehicleTelemetry(session.channel)
+            sup = Supervisor(plan, missions, {1: session}, {1: tel}, {1: 100.0}, home,
+                             {1: AirspeedBand(18.0, 33.0)}, {1: 1.0},
+                             SupervisorOptions(integral=integral, slew=100.0))
+            for k in range(150):  # 0.3 s behind the plan, steadily, for 15 s
+                t = 20.0 + 0.1 * k
+                s = np.array([np.interp(t - 0.3, t_plan, states[0, :, c]) for c in range(6)])
+                tel._on(gpi(100.0 + t, s[0], s[1], s[2], s[3] * math.cos(s[4]), s[3] * math.sin(s[4]), home))
+                sup.step()
+            commands[integral] = sup.tracks[1].command
+            assert sup.tracks[1].integral == pytest.approx(0.0 if integral is None else 0.45, abs=0.05)
+            tel.close()
+        assert commands[10.0] > commands[None] + 0.3  # late: the integral asks for more speed
+    finally:
+        link.close()
+
+
+def test_a_plan_that_did_not_converge_is_flown_only_when_flyable():
+    from dataclasses import replace
+
+    from rendezvous.planner.plan_info import FineCheckSummary
+
+    from rendezvous.workflows.live import flyable_faults
+
+    scenario = load_scenario(ROOT / "configs" / "paper-v-arduplane.toml").first(2)
+    plan = guess_plan(scenario, assign(scenario))
+    assert flyable_faults(plan) == ["the plan carries no violation figures"]
+    fine = FineCheckSummary(dt=0.05, node_error_m=0.01, formation_error_m=1.2, zone_excess_m=0.0,
+                            min_separation_m=108.0, separation_at=(0, 1, 120.0), separation_shortfall_m=0.0,
+                            min_clearance_m=12.0, clearance_at=(0, 1, 20.0),
+                            bound_excess={"altitude": 0.0, "speed": 0.1, "flight_path_angle": 0.0},
+                            energy_excess=0.0)
+    small = {"defect": 1e-3, "defect_position_m": 1.5, "state": 0.2, "control": 0.0, "obstacle": 0.1,
+             "separation": 0.3, "energy": 0.01}
+    close = replace(plan, status="max_iterations", info=replace(plan.info, violations=small, fine_check=fine))
+    assert flyable_faults(close) == []
+    far = replace(close, info=replace(close.info, violations={**small, "defect_position_m": 40.0},
+                                      fine_check=replace(fine, formation_error_m=9.0)))
+    faults = flyable_faults(far)
+    assert len(faults) == 2 and "position defect 40 m over 3" in faults[0]
+    assert "formation error 9.00 m" in faults[1]
+
+
+def test_the_wind_triangle_uses_the_course_a_lag_ahead():
+    from rendezvous.workflows.supervisor import _Track
+
+    t = np.arange(0.0, 20.0, 1.0)
+    east = np.column_stack([np.zeros(10), 25.0 * np.arange(10), np.zeros(10)])  # east for 10 s ...
+    north = np.column_stack([25.0 * np.arange(1, 11), np.full(10, 225.0), np.zeros(10)])  # ... then north
+    tr = _Track(uav=1, t=t, p=np.vstack([east, north]), g=np.full(20, 25.0), speed_limits=(20.0, 33.0),
+                band=None)
+    assert Supervisor._tangent_at(tr, 3.0) == pytest.approx([0.0, 1.0])
+    assert Supervisor._tangent_at(tr, 3.0 + SupervisorOptions().lag + 4.0) == pytest.approx([1.0, 0.0])
+    assert Supervisor._tangent_at(tr, 99.0) == pytest.approx([1.0, 0.0])  # past the end: the last leg
