@@ -18,7 +18,10 @@ uncertainty is the residual scatter over the square root of the number of indepe
 (one per `decorrelation` seconds), never below `sigma_floor`. The fleet estimate is the
 inverse-variance mean of the vehicles' estimates; its uncertainty grows by the vehicles'
 disagreement when they disagree more than their own uncertainties say (a Birge ratio), so a wind
-that is not uniform shows as an uncertain estimate.
+that is not uniform shows as an uncertain estimate. A step of the air (the last
+last `change_recent` seconds of the vehicles' samples apart from the rest of their windows by the
+same vector, larger than `change_jump`) drops the samples before it, so the estimate follows
+within seconds, not a window.
 Pure bookkeeping on pymavlink messages: it opens nothing and can be fed from any link.
 """
 
@@ -41,6 +44,10 @@ class WindOptions:
     scale_span: float = math.radians(60.0)  # heading spread that lets the airspeed scale be fitted
     wind_message_sigma: float = 0.5  # m/s, trust in a WIND message
     max_pairing: float = 0.6  # s between a position report and the heading / airspeed it uses
+    # a change of the air: when the samples of the last `change_recent` seconds differ from the
+    # rest of the window by more than `change_jump` (m/s), the older ones are dropped (0: never)
+    change_recent: float = 1.5
+    change_jump: float = 1.5
 
 
 @dataclass(frozen=True)
@@ -131,6 +138,24 @@ class _VehicleWind:
             self.samples.append(_Sample(t, vn, ve, vah, psi))
         self._trim()
 
+    def recent_jump(self) -> np.ndarray | None:
+        """How far the wind of the last `change_recent` seconds is from the air the older samples
+        of the window were fitted to (2,), or None (too few samples either side)."""
+        o = self.o
+        cut = self.last_t - o.change_recent
+        old = [q for q in self.samples if q.t < cut]
+        new = [q for q in self.samples if q.t >= cut]
+        if len(old) < o.min_samples or len(new) < o.min_samples:
+            return None
+        w_old, scale = _least_squares(old, o.scale_span)[:2]
+        recent = np.mean([(q.vn - scale * q.va * math.cos(q.psi),
+                           q.ve - scale * q.va * math.sin(q.psi)) for q in new], axis=0)
+        return recent - w_old
+
+    def forget_before(self, t: float) -> None:
+        self.samples = deque(q for q in self.samples if q.t >= t)
+        self.wind_msg = deque(m for m in self.wind_msg if m[0] >= t)
+
     def _trim(self) -> None:
         cut = self.last_t - self.o.window
         while self.samples and self.samples[0].t < cut:
@@ -145,26 +170,9 @@ class _VehicleWind:
         scale = 1.0
         n = len(self.samples)
         if n >= o.min_samples:
-            arr = np.array([(s.t, s.vn, s.ve, s.va, s.psi) for s in self.samples])
-            t, vn, ve, va, psi = arr.T
-            dn, de = va * np.cos(psi), va * np.sin(psi)
-            c = np.exp(1j * psi).mean()
-            span = 2.0 * math.sqrt(max(0.0, -2.0 * math.log(max(abs(c), 1e-12))))  # ~ 2 circular std
-            y = np.concatenate([vn, ve])
-            if span >= o.scale_span:
-                a = np.zeros((2 * n, 3))
-                a[:n, 0], a[n:, 0] = dn, de
-                a[:n, 1], a[n:, 2] = 1.0, 1.0
-                x, *_ = np.linalg.lstsq(a, y, rcond=None)
-                scale, w = float(x[0]), x[1:]
-                resid = y - a @ x
-                dof = max(2 * n - 3, 1)
-            else:
-                w = np.array([np.mean(vn - dn), np.mean(ve - de)])
-                resid = np.concatenate([vn - dn - w[0], ve - de - w[1]])
-                dof = max(2 * n - 2, 1)
+            w, scale, resid, dof = _least_squares(list(self.samples), o.scale_span)
             s2 = float(resid @ resid) / dof
-            independent = max(1.0, (t[-1] - t[0]) / o.decorrelation)
+            independent = max(1.0, (self.samples[-1].t - self.samples[0].t) / o.decorrelation)
             var = max(s2 / independent, o.sigma_floor ** 2)
             est.append((np.asarray(w, dtype=float), np.eye(2) * var))
         if self.wind_msg:
@@ -176,6 +184,27 @@ class _VehicleWind:
         cov = np.linalg.inv(info)
         w = cov @ sum(np.linalg.inv(c) @ m for m, c in est)
         return w, cov, scale, n
+
+
+def _least_squares(samples: list[_Sample], scale_span: float
+                   ) -> tuple[np.ndarray, float, np.ndarray, int]:
+    """(wind (2,), airspeed scale, residuals, degrees of freedom) of samples: the scale is
+    fitted too once their headings span `scale_span`, else taken as 1."""
+    n = len(samples)
+    arr = np.array([(q.vn, q.ve, q.va, q.psi) for q in samples])
+    vn, ve, va, psi = arr.T
+    dn, de = va * np.cos(psi), va * np.sin(psi)
+    c = np.exp(1j * psi).mean()
+    span = 2.0 * math.sqrt(max(0.0, -2.0 * math.log(max(abs(c), 1e-12))))  # ~ 2 circular std
+    if span >= scale_span:
+        a = np.zeros((2 * n, 3))
+        a[:n, 0], a[n:, 0] = dn, de
+        a[:n, 1], a[n:, 2] = 1.0, 1.0
+        y = np.concatenate([vn, ve])
+        x, *_ = np.linalg.lstsq(a, y, rcond=None)
+        return np.asarray(x[1:], dtype=float), float(x[0]), y - a @ x, max(2 * n - 3, 1)
+    w = np.array([np.mean(vn - dn), np.mean(ve - de)])
+    return w, 1.0, np.concatenate([vn - dn - w[0], ve - de - w[1]]), max(2 * n - 2, 1)
 
 
 class FleetWindEstimator:
@@ -198,8 +227,29 @@ class FleetWindEstimator:
         """Forget every sample (after a known change of the air, or between flights)."""
         self._vehicles.clear()
 
+    def _detect_change(self) -> bool:
+        """A step of the air: at least two vehicles, and two thirds of those that can tell, see
+        the same jump (within half of it) of more than `change_jump` in their last
+        `change_recent` seconds; then every vehicle forgets the samples before them. A wrong
+        airspeed scale shows as jumps that differ with each vehicle's heading, and a single
+        vehicle's jump as that vehicle's own air."""
+        o = self.options
+        if o.change_jump <= 0.0:
+            return False
+        jumps = {u: j for u, v in self._vehicles.items() if (j := v.recent_jump()) is not None}
+        big = [j for j in jumps.values() if float(np.linalg.norm(j)) > o.change_jump]
+        if len(big) < 2 or 3 * len(big) < 2 * len(jumps):
+            return False
+        mid = np.median(np.array(big), axis=0)
+        if any(float(np.linalg.norm(j - mid)) > 0.5 * float(np.linalg.norm(mid)) for j in big):
+            return False
+        for v in self._vehicles.values():
+            v.forget_before(v.last_t - o.change_recent)
+        return True
+
     def estimate(self) -> WindEstimate | None:
         """The fused estimate, or None before any vehicle has enough samples."""
+        self._detect_change()
         fits = {u: f for u, v in self._vehicles.items() if (f := v.fit()) is not None}
         if not fits:
             return None

@@ -106,3 +106,36 @@ def test_an_ardupilot_wind_message_counts_as_that_vehicle_s_own_estimate():
     assert e is not None and e.samples == 0
     assert (e.north, e.east) == pytest.approx((5.0, 0.0), abs=1e-6)
     assert e.sigma == pytest.approx(0.5)
+
+
+def _fly(est, uav, t, psi, wind, tas=30.0):
+    vg = tas * np.array([math.cos(psi), math.sin(psi)]) + wind
+    for m in _msgs(t, vg[0], vg[1], psi, tas):
+        est.observe(uav, m)
+
+
+@pytest.mark.parametrize("detect", [True, False])
+def test_a_step_of_the_air_is_followed_within_seconds_not_a_window(detect):
+    o = WindOptions() if detect else WindOptions(change_jump=0.0)
+    est = FleetWindEstimator(o)
+    headings = {1: 0.2, 2: 1.9, 3: -2.5}
+    for k in range(80):  # 20 s at 4 Hz: calm, then 5 m/s from the south at t = 15 s
+        t = 0.25 * k
+        wind = np.array([5.0, 0.0]) if t >= 15.0 else np.zeros(2)
+        for uav, psi in headings.items():
+            _fly(est, uav, t, psi + 0.02 * t, wind)
+        if t == 17.75:
+            e = est.estimate()  # 2.75 s after the step
+    assert (e.north, e.east) == pytest.approx((5.0, 0.0), abs=0.3) if detect else e.north < 3.5
+
+
+def test_one_vehicle_s_own_air_is_not_a_step_of_the_fleet_s():
+    est = FleetWindEstimator()
+    for k in range(80):
+        t = 0.25 * k
+        for uav, psi in {1: 0.2, 2: 1.9, 3: -2.5}.items():
+            wind = np.array([5.0, 0.0]) if uav == 1 and t >= 15.0 else np.zeros(2)
+            _fly(est, uav, t, psi, wind)
+        est.estimate()
+    # no vehicle forgot its window: each still holds 6 s of samples
+    assert all(len(v.samples) >= 23 for v in est._vehicles.values())
