@@ -8,9 +8,8 @@ over its altitude band (rounded outwards to whole m/s), AIRSPEED_CRUISE the UAV'
 telemetry rates for a ground station on SERIAL0 (GLOBAL_POSITION_INT 10 Hz, VFR_HUD and ATTITUDE
 10 Hz, WIND 2 Hz, MISSION_CURRENT 2 Hz), the SITL wind (SIM_WIND_SPD / SIM_WIND_DIR, the direction
 the wind comes from), the take-off altitude, and the navigation tuning `NAVIGATION` (the L1 period
-NAVL1_PERIOD 10 s instead of plane.parm's 15: its look-ahead, about 0.24 V x period, drops from
-about 100 m to 65 m at 27 m/s, and the cross-track error on the planned turns from 10-30 m to
-under 6 m). `ArduPlaneFleetOptions.params` override any of them.
+NAVL1_PERIOD 10 s instead of plane.parm's 15: a shorter look-ahead, tighter on the planned turns;
+docs/arduplane.md has what it measured). `ArduPlaneFleetOptions.params` override any of them.
 
 Then, over SERIAL1 (TCP 5762 + 10 N, so that SERIAL0 stays free for the user's ground station),
 each aircraft is set up in its own thread: wait for the mission store, arm (retried until the GPS

@@ -47,13 +47,15 @@ HISTORY = 3.0  # s of positions (vehicle clock) needed before predicting
 FIT_WINDOW = 4.0  # s (vehicle clock) of history the turn rate is fitted on
 LOITER_WINDOW = 120.0  # s (vehicle clock) of history a loiter's circle and lap period are fitted on
 LOITER_TOLERANCE = 25.0  # m: the largest distance from the fitted circle of a loiter
+LOITER_MAX_GAP = 2.0  # s between positions beyond which a lap is not measured
+STALE_POSITIONS = 1.5  # s (ours) without a position: no live state to plan from
 LOITER_HISTORY = 75.0  # s (vehicle clock): how long the positions of a circling vehicle are gathered
 
 
 @dataclass(frozen=True)
 class LiveOptions:
     lead: float = 30.0  # s (vehicle clock) from reading the states to the common start
-    supervisor: bool = True  # the ground station's time keeping (rendezvous.mav.gcs.supervisor)
+    supervisor: bool = True  # the ground station's time keeping (rendezvous.workflows.supervisor)
     backend: str = "pymavlink"
     force: bool = False
     quiet: bool = False
@@ -104,7 +106,8 @@ def predict_state(rows: np.ndarray, wind: tuple[float, float] | None, target_boo
         recent = rows[rows[:, 0] >= t_last - period]
         va = float(np.mean(np.hypot(recent[:, 5] - w[0], recent[:, 6] - w[1])))
         rel = ground - np.asarray(planned_wind, dtype=float)
-        return np.array([at[0], at[1], at[2], va, math.atan2(rel[1], rel[0]), 0.0])
+        # the altitude held at the last one (a loiter still climbing is not back where it was)
+        return np.array([at[0], at[1], float(h[-1]), va, math.atan2(rel[1], rel[0]), 0.0])
     recent = rows[rows[:, 0] >= rows[-1, 0] - FIT_WINDOW]
     if len(recent) < 3:
         recent = rows[-3:]
@@ -134,8 +137,8 @@ def loiter_fit(rows: np.ndarray, home: Any, window: float = LOITER_WINDOW,
     that every position is within `tolerance` m of; None otherwise. T is the time the phase
     around the centre took for its last whole laps (exact for any motion that repeats each lap)."""
     recent = rows[rows[:, 0] >= rows[-1, 0] - window]
-    if len(recent) < 20:
-        return None
+    if len(recent) < 20 or np.max(np.diff(recent[:, 0])) > LOITER_MAX_GAP:
+        return None  # too few positions, or a gap the phase could unwrap the short way
     x, y, _ = (np.asarray(v, dtype=float) for v in geodetic_to_local(recent[:, 2], recent[:, 3],
                                                                       recent[:, 4], home))
     a = np.column_stack([2 * x, 2 * y, np.ones(len(x))])
@@ -145,9 +148,12 @@ def loiter_fit(rows: np.ndarray, home: Any, window: float = LOITER_WINDOW,
     if r2 <= 0:
         return None
     radius = math.sqrt(r2)
-    if np.max(np.abs(np.hypot(x - cx, y - cy) - radius)) > tolerance:
-        return None
+    if radius < 2.0 * tolerance or np.max(np.abs(np.hypot(x - cx, y - cy) - radius)) > tolerance:
+        return None  # not a circle (a vehicle standing still fits a small one to its noise)
     phase = np.unwrap(np.arctan2(y - cy, x - cx))
+    steps = np.diff(phase) * math.copysign(1.0, float(phase[-1] - phase[0]))
+    if np.any(steps < -0.05):
+        return None  # not turning one way round
     turned = phase - phase[-1]
     laps = math.floor(abs(float(turned[0])) / (2 * math.pi))
     if laps < 1:
@@ -161,11 +167,18 @@ def loiter_fit(rows: np.ndarray, home: Any, window: float = LOITER_WINDOW,
     return cx, cy, radius, period
 
 
+LIVE_FLYABLE_DEFECT = 3.0  # m of node position defect a flyable live plan may keep
+# integrity faults that refuse a flyable live plan all the same (the others are the ones a
+# flyable plan has by definition, judged by `flyable_faults` to its own tolerances)
+FLYABLE_STILL_REFUSED = ("start", "assignment", "time_grid")
+
+
 def flyable_faults(plan: Any) -> list[str]:
     """Why a plan that did not converge may not be flown anyway (empty: it may). The tolerances
-    are those of an in-flight replan's 'flyable' status (`rendezvous.planner.replan.ReplanOptions`):
-    position defect, bounds, separation and obstacle violations at the nodes, energy rate, and the
-    re-integrated (fine-grid) formation error, separation shortfall and obstacle clearance."""
+    are an in-flight replan's 'flyable' ones (`rendezvous.planner.replan.ReplanOptions`) on the
+    re-integrated (fine-grid) plan: formation error, separation shortfall, zone, bounds, energy
+    rate and obstacle clearance; at the nodes, at most `LIVE_FLYABLE_DEFECT` of position defect
+    and the bounds, separation, obstacles and energy rate within the same tolerances."""
     from rendezvous.planner.replan import ReplanOptions
 
     t = ReplanOptions()
@@ -175,19 +188,26 @@ def flyable_faults(plan: Any) -> list[str]:
     if not v or fine is None:
         return ["the plan carries no violation figures"]
     out = []
-    checks = (("defect_position_m", t.flyable_defect, "position defect", "m"),
+    checks = (("defect_position_m", LIVE_FLYABLE_DEFECT, "position defect", "m"),
               ("state", t.flyable_violation, "bounds violation", ""),
               ("separation", t.flyable_violation, "separation violation", "m"),
               ("obstacle", t.flyable_violation, "obstacle violation", "m"),
               ("energy", t.flyable_energy, "energy-rate excess", "m/s^2"))
     for key, limit, what, unit in checks:
-        value = float(v.get(key, 0.0))
+        value = float(v.get(key, math.inf if key == "defect_position_m" else 0.0))
         if not value <= limit:
             out.append(f"{what} {value:.3g} {unit} over {limit:g}".replace("  ", " "))
     if not fine.formation_error_m <= t.flyable_formation:
         out.append(f"fine-grid formation error {fine.formation_error_m:.2f} m over {t.flyable_formation:g}")
     if not fine.separation_shortfall_m <= t.flyable_violation:
         out.append(f"fine-grid separation {fine.separation_shortfall_m:.2f} m short")
+    if not fine.zone_excess_m <= t.flyable_violation:
+        out.append(f"fine-grid formation {fine.zone_excess_m:.2f} m outside the zone")
+    if not fine.energy_excess <= t.flyable_energy:
+        out.append(f"fine-grid energy rate {fine.energy_excess:.3g} m/s^2 over the band")
+    for key, excess in (fine.bound_excess or {}).items():
+        if not excess <= t.flyable_violation:
+            out.append(f"fine-grid {key} limit exceeded by {excess:.3g}")
     margin = plan.scenario.limits.obstacle_margin
     if fine.min_clearance_m is not None and not fine.min_clearance_m >= margin - t.flyable_violation:
         out.append(f"fine-grid obstacle clearance {fine.min_clearance_m:.2f} m (margin {margin:g})")
@@ -267,15 +287,20 @@ def _connect(fleet: _Fleet, vehicles: list[Any], o: LiveOptions, home: Any) -> d
     # at most LOITER_HISTORY s of vehicle time
     rate = float(np.median([t.clock_rate() for t in fleet.telemetry.values()]))
     deadline = time.monotonic() + LOITER_HISTORY / max(rate, 0.1) + 5.0
+    waiting: list[int] = []
     while time.monotonic() < deadline:
         waiting = []
         for u, tel in fleet.telemetry.items():
             rows = tel.rows()
-            if loiter_fit(rows, home) is None and rows[-1, 0] - rows[0, 0] < LOITER_HISTORY:
+            if len(rows) < 3 or (loiter_fit(rows, home) is None
+                                 and rows[-1, 0] - rows[0, 0] < LOITER_HISTORY):
                 waiting.append(u)
         if not waiting:
             break
         time.sleep(0.25)
+    if waiting:
+        _say(o, f"no whole lap of UAV {', '.join(map(str, waiting))} yet: predicted by their "
+                f"turn rate")
     return autopilots
 
 
@@ -340,6 +365,11 @@ def _run(scenario: Scenario, vehicles: list[Any], fleet: _Fleet, o: LiveOptions,
         rate = float(np.median(list(rates.values())))
         boot0 = {u: fleet.telemetry[u].vehicle_time(read_at, rates[u]) + o.lead for u in rates}
         start_at = read_at + o.lead / rate
+        stale = {u: t.gap(read_at) for u, t in fleet.telemetry.items()
+                 if t.gap(read_at) > STALE_POSITIONS or t.count() < 3}
+        if stale:
+            u, gap = next(iter(stale.items()))
+            raise FlyError(f"UAV {u}: no positions for {gap:.1f} s: no live state to plan from")
         states = {u: predict_state(fleet.telemetry[u].rows(), fleet.telemetry[u].wind, boot0[u], home,
                                    scenario.wind) for u in rates}
         live = live_scenario(scenario, states)
@@ -364,7 +394,17 @@ def _run(scenario: Scenario, vehicles: list[Any], fleet: _Fleet, o: LiveOptions,
                        f"(status {plan.status!r}): nothing uploaded (--force flies it anyway)")
     if plan.converged:
         accepted = "converged"
-    for reason in check_exportable(plan, o.force or accepted == "flyable", "the live plan"):
+    if accepted == "flyable" and not o.force:
+        # the re-integrated plan was judged by `flyable_faults`; what else its integrity check
+        # finds (its start states, its assignment, its time grid) still refuses it
+        from rendezvous.planner.integrity import plan_faults
+
+        other = [f for f in plan_faults(plan) if f.constraint in FLYABLE_STILL_REFUSED]
+        if other:
+            raise FlyError(f"the live plan fails its check against its scenario "
+                           f"({other[0].constraint}): {other[0]}: nothing uploaded")
+    warnings = check_exportable(plan, o.force or accepted == "flyable", "the live plan")
+    for reason in warnings:
         _say(o, f"warning: {reason}")
     t0 = time.perf_counter()
     base = resolve_formation_leg(plan, replace(o.mission_options or MissionOptions(), max_error=o.max_error))
@@ -442,7 +482,7 @@ def _run(scenario: Scenario, vehicles: list[Any], fleet: _Fleet, o: LiveOptions,
     planned = planned_track(plan, 1.0 / log.rate)
     flight = {"live": True, "airframe": "ArduPlane SITL or real aircraft (live)",
               "vehicle_clock_rate": rate, "lead_s": o.lead, "start_late_s": late,
-              "plan_accepted": accepted, "plan_attempts": attempt,
+              "plan_accepted": accepted, "plan_attempts": attempt, "plan_warnings": warnings,
               "planned_wind_mps": list(plan.scenario.wind),
               "reported_wind_mps": {str(u): t.wind for u, t in fleet.telemetry.items()},
               "airspeed_band_mps_eas": {str(u): None if b is None else [b.minimum, b.maximum]

@@ -64,7 +64,7 @@ class SupervisorOptions:
     min_interval: float = 0.25  # s (vehicle clock)
     gap: float = 1.5  # s (ours) without a position: a telemetry gap
     wind_ahead: bool = False  # the wind triangle on the reference's course `lag` s ahead instead of
-    # the current one (measured in a 5 m/s wind: late after the turns downwind, so off by default)
+    # the current one (off by default: docs/arduplane.md has what it measured)
     integral: float | None = None  # s, integral time of the lateness (None: proportional only)
     integral_limit: float = 1.0  # s, largest lateness the integral may add
 
@@ -145,6 +145,7 @@ class Supervisor:
                 if not tr.in_gap:
                     tr.in_gap, tr.gaps = True, tr.gaps + 1
                 tr.longest_gap = max(tr.longest_gap, gap)
+                tr.stepped_at = None  # the integral does not count the gap
                 continue
             tr.in_gap = False
             last = tel.last()

@@ -63,7 +63,7 @@ def test_a_steady_loiter_is_predicted_ahead():
 
 def test_a_loiter_in_wind_is_predicted_by_the_lap():
     # a ground circle flown at a constant airspeed in a 5 m/s wind: ground speed and turn rate swing
-    # around the lap; a steady turn plus drift would be hundreds of metres off after 150 s
+    # around the lap; a steady turn plus drift would drift off the circle over the lead
     home = (47.397742, 8.545594, 488.0)
     tel = VehicleTelemetry(MavlinkLink(parse_link("udpout:127.0.0.1:9")).channel(1))
     r, va, wind = 135.0, 27.0, np.array([5.0, 0.0])
@@ -92,6 +92,32 @@ def test_a_loiter_in_wind_is_predicted_by_the_lap():
     assert math.remainder(s[4] - (a - math.pi / 2), 2 * math.pi) == pytest.approx(0.0, abs=0.03)
     fit = loiter_fit(tel.rows(), home)
     assert fit is not None and fit[2] == pytest.approx(r, abs=1.0)
+
+
+def _circle_rows(home, times, r=120.0, v=27.0, noise=0.0, sense=1.0):  # noqa: ANN001, ANN202
+    tel = VehicleTelemetry(MavlinkLink(parse_link("udpout:127.0.0.1:9")).channel(1))
+    rng = np.random.default_rng(3)
+    for t in times:
+        a = sense * v / r * t
+        x, y = r * math.cos(a) + rng.normal(0, noise), r * math.sin(a) + rng.normal(0, noise)
+        tel._on(gpi(100.0 + t, x, y, 600.0, -sense * v * math.sin(a), sense * v * math.cos(a), home))
+    return tel.rows()
+
+
+@pytest.mark.parametrize("sense", [1.0, -1.0])
+def test_the_lap_period_of_a_loiter_either_way_round(sense):
+    home = (47.397742, 8.545594, 488.0)
+    fit = loiter_fit(_circle_rows(home, np.arange(0.0, 70.0, 0.25), sense=sense), home)
+    assert fit is not None and fit[3] == pytest.approx(2 * math.pi * 120.0 / 27.0, rel=1e-3)
+
+
+def test_no_lap_is_measured_across_a_gap_or_from_a_vehicle_that_does_not_circle():
+    home = (47.397742, 8.545594, 488.0)
+    times = np.arange(0.0, 70.0, 0.25)
+    gap = times[(times < 20.0) | (times > 38.0)]  # 18 s missing of a 28 s lap
+    assert loiter_fit(_circle_rows(home, gap), home) is None
+    standing = _circle_rows(home, times, r=1e-3, v=1e-4, noise=2.0)  # GPS noise around one point
+    assert loiter_fit(standing, home) is None
 
 
 def test_supervisor_measures_lateness_and_commands_inside_the_band():
