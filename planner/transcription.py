@@ -120,7 +120,8 @@ class Transcription:
         """The convex subproblem around `nom` with trust region `trust` (6,), the avoidance
         half-spaces that `avoid` switches on and the margins `clearance` (none by default).
         `active`: the rows to include, when already chosen (else `active_avoidance`); `keep`: a
-        superset whose other rows are laid out empty, to keep the solver's sparsity."""
+        superset of them (`ActiveSet.union`) whose other rows are laid out empty, to keep the
+        solver's sparsity."""
         clearance = self.no_clearance if clearance is None else clearance
         if not (avoid.obstacles or avoid.separation):
             active, keep = no_active_set(self.problem), None
@@ -128,7 +129,7 @@ class Transcription:
             active = self.active_avoidance(nom, trust, clearance)
         return assemble(self.static, self.problem, self.layout, self.options, nom, trust,
                         active.restricted(avoid), clearance, owner=id(self),
-                        keep=None if keep is None else keep.union(active).restricted(avoid))
+                        keep=None if keep is None else keep.restricted(avoid))
 
     def soft_twin(self) -> Transcription:
         """The soft form of this transcription, with its terminal course turns."""
