@@ -420,50 +420,55 @@ def mavlink_handover(fleet: Any, missions: dict[int, tuple[list[Any], int]],
                      timeout: float = 20.0) -> dict[int, str]:
     """Upload each UAV's (items, first seq) over MAVLink with the upload client used for real
     autopilots (verified by download), then start each at its item with MAV_CMD_MISSION_START
-    (first = last = that item); the fleet's endpoints are serviced meanwhile and its clock stands
-    still (lockstep). UAV id -> "" when taken, else what went wrong."""
+    (first = last = that item) through the same client's commands; the fleet's endpoints are
+    serviced meanwhile and its clock stands still (lockstep). UAV id -> "" when taken, else what
+    went wrong."""
     import threading
 
     from rendezvous.mav.gcs.upload import Missions, UploadJob, upload_all
     from rendezvous.mav.gcs.vehicles import Vehicle
-    from rendezvous.mav.links import mavlink_module, open_mavlink, parse_link
+    from rendezvous.mav.links import parse_link
 
     conns = {u: (c, sid) for u, c, sid in fleet.connections}
-    jobs = [UploadJob(Vehicle(uav=u, connection=conns[u][0], link=parse_link(conns[u][0]),
-                              system_id=conns[u][1]),
-                      lambda autopilot, items=items: Missions(list(items)))
+    vehicles = {u: Vehicle(uav=u, connection=conns[u][0], link=parse_link(conns[u][0]),
+                           system_id=conns[u][1]) for u in missions}
+    jobs = [UploadJob(vehicles[u], lambda autopilot, items=items: Missions(list(items)))
             for u, (items, _) in missions.items()]
-    done: dict[str, Any] = {}
-    worker = threading.Thread(target=lambda: done.update(reports=upload_all(jobs, attempts=2)),
-                              name="replan upload", daemon=True)
+    out = {u: "upload did not finish" for u in missions}
+
+    def work() -> None:
+        for r in upload_all(jobs, attempts=2):
+            out[r.uav] = "" if r.ok else f"upload: {r.stage}: {r.error}"
+        for u, (_, seq) in missions.items():
+            if not out[u]:
+                out[u] = _mission_start(vehicles[u], seq, timeout)
+
+    worker = threading.Thread(target=work, name="replan hand-over", daemon=True)
     worker.start()
     deadline = time.monotonic() + timeout
     while worker.is_alive() and time.monotonic() < deadline:
         fleet.service()
         fleet.wait_sockets(0.002)
-    out = {u: "upload did not finish" for u in missions}
-    for r in done.get("reports", []):
-        out[r.uav] = "" if r.ok else f"upload: {r.stage}: {r.error}"
-    ml = mavlink_module()
-    links = {u: open_mavlink(parse_link(conns[u][0])) for u in missions if not out[u]}
+    return dict(out)
+
+
+def _mission_start(vehicle: Any, seq: int, timeout: float) -> str:
+    """MAV_CMD_MISSION_START at item `seq` (first = last) by the pymavlink client: "" when
+    accepted, else what went wrong."""
+    from rendezvous.mav.dialect import MAV_CMD_MISSION_START, MAV_RESULT_ACCEPTED
+    from rendezvous.mav.gcs.protocol import MavlinkLink, PymavlinkSession, command_result_name
+
+    link = MavlinkLink(vehicle.link)
     try:
-        for u, c in links.items():
-            seq = missions[u][1]
-            c.mav.command_long_send(conns[u][1], 1, ml.MAV_CMD_MISSION_START, 0, seq, seq,
-                                    0, 0, 0, 0, 0)
-            out[u] = "no COMMAND_ACK to MISSION_START"
-        while any(out[u] == "no COMMAND_ACK to MISSION_START" for u in links) and \
-                time.monotonic() < deadline:
-            fleet.service()
-            for u, c in links.items():
-                while (m := c.recv_match(type="COMMAND_ACK", blocking=False)) is not None:
-                    if m.command == ml.MAV_CMD_MISSION_START:
-                        out[u] = "" if m.result == 0 else f"MISSION_START refused ({m.result})"
-            fleet.wait_sockets(0.002)
+        session = PymavlinkSession(link, vehicle.system_id, vehicle.component_id, vehicle.label)
+        session.connect(timeout)
+        result = session.client.command(MAV_CMD_MISSION_START, seq, seq)
+    except Exception as exc:  # noqa: BLE001 - the hand-over records it and keeps the old mission
+        return f"MISSION_START: {exc}"
     finally:
-        for c in links.values():
-            c.close()
-    return out
+        link.close()
+    return ("" if result == MAV_RESULT_ACCEPTED
+            else f"MISSION_START refused ({command_result_name(result)})")
 
 
 def settled(o: ReplanLoopOptions, estimates: list[tuple[float, float, float, float]]) -> bool:
