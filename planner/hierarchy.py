@@ -71,39 +71,32 @@ def plan(scenario: Scenario, options: PlanOptions | None = None,
     best: LowLevelResult | None = None
     best_guess = o.low.guess
     t_scp = 0.0
-    for a in ranked:
-        if say:
+    # each assignment from the guess asked for; the best one also from the fallback guess before
+    # the next assignments
+    tries = [(a, g) for a in ranked
+             for g in ((o.low.guess, o.fallback_guess)
+                       if a.rank == 1 and o.fallback_guess not in (None, o.low.guess)
+                       else (o.low.guess,))]
+    for a, guess in tries:
+        fallback = guess != o.low.guess
+        if say and not fallback:
             say(f"assignment {a.rank}: " + ", ".join(f"UAV {p['uav']} -> P{p['point']}"
                                                     for p in a.pairs(scenario))
                 + f" (Dubins total {a.total_length:.0f} m)")
         t1 = time.perf_counter()
-        low = plan_for_assignment(scenario, a, o.low, log=log)
+        low = plan_for_assignment(scenario, a, replace(o.low, guess=guess), log=log)
         seconds = time.perf_counter() - t1
         t_scp += seconds
-        record = _attempt(scenario, low, seconds, o.low.guess)
+        record = _attempt(scenario, low, seconds, guess)
         attempts.append(record)
         if say:
-            say(f"  low level: {low.status} after {len(low.iterations)} iterations "
-                f"({seconds:.2f} s)" + ("" if record.diagnosis is None
-                                         else ": " + "; ".join(record.diagnosis[:3])))
+            say(f"  {f'with the {guess} guess' if fallback else 'low level'}: {low.status} after "
+                f"{len(low.iterations)} iterations ({seconds:.2f} s)"
+                + ("" if record.diagnosis is None else ": " + "; ".join(record.diagnosis[:3])))
         if best is None or _better(low, best):
-            best, best_guess = low, o.low.guess
+            best, best_guess = low, guess
         if low.status is PlanStatus.CONVERGED:
             break
-        if a.rank == 1 and o.fallback_guess not in (None, o.low.guess):
-            # another start for the assignment the cost says is best, before the next ones
-            t1 = time.perf_counter()
-            low = plan_for_assignment(scenario, a, replace(o.low, guess=o.fallback_guess), log=log)
-            seconds = time.perf_counter() - t1
-            t_scp += seconds
-            attempts.append(_attempt(scenario, low, seconds, o.fallback_guess))
-            if say:
-                say(f"  with the {o.fallback_guess} guess: {low.status} after "
-                    f"{len(low.iterations)} iterations ({seconds:.2f} s)")
-            if _better(low, best):
-                best, best_guess = low, o.fallback_guess
-            if low.status is PlanStatus.CONVERGED:
-                break
     assert best is not None
     timing = {"assignment_s": t_assign, "scp_s": t_scp, "solver_s": best.solve_time,
               "total_s": time.perf_counter() - t0}

@@ -302,14 +302,6 @@ def safe(check: FineCheck, sub: Scenario, o: ReplanOptions) -> bool:
             and all(v <= o.flyable_violation for v in check.bound_excess.values()))
 
 
-def _backend(o: ReplanOptions) -> Any:
-    if o.solver == "clarabel":
-        from rendezvous.planner.solvers import ClarabelBackend
-
-        return ClarabelBackend(tol=o.solver_tol)
-    return make_backend(o.solver)
-
-
 def _solve(sub: Scenario, points: tuple[int, ...], nominal: Nominal, turns: np.ndarray,
            o: ReplanOptions) -> tuple[str, Nominal, float, int, float, list[str], float]:
     """Warm-started phase-2 SCP on the remaining scenario, one step at a time: it stops at the
@@ -320,7 +312,8 @@ def _solve(sub: Scenario, points: tuple[int, ...], nominal: Nominal, turns: np.n
     tr = Transcription(small, points, o.transcription, course_turns=turns)
     hard = (Transcription(small, points, replace(o.transcription, soft=False), course_turns=turns)
             if o.transcription.soft and o.hard_after is not None else None)
-    backend, hard_backend = _backend(o), _backend(o)
+    backend, hard_backend = (make_backend(o.solver, o.solver_tol),
+                             make_backend(o.solver, o.solver_tol))
     trust = np.array(o.trust0, dtype=float)
     nom, clearance = nominal, tr.no_clearance
     iterations, solver_time = 0, 0.0

@@ -36,6 +36,7 @@ class SolveResult:
 class Backend:
     name = "base"
     supports_cones = True
+    has_tolerance = False  # its constructor takes `tol`
 
     def solve(self, program: ConicProgram) -> SolveResult:  # pragma: no cover - interface
         raise NotImplementedError
@@ -43,6 +44,7 @@ class Backend:
 
 class ClarabelBackend(Backend):
     name = "clarabel"
+    has_tolerance = True
 
     def __init__(self, tol: float = 1e-5, max_iter: int = 100, refine: bool = False) -> None:
         import clarabel
@@ -98,6 +100,7 @@ class ClarabelBackend(Backend):
 class OsqpBackend(Backend):
     name = "osqp"
     supports_cones = False
+    has_tolerance = True
 
     def __init__(self, tol: float = 1e-5, max_iter: int = 100000) -> None:
         import osqp
@@ -173,8 +176,10 @@ SOLVERS: dict[str, type[Backend]] = {"clarabel": ClarabelBackend, "osqp": OsqpBa
                                      "cvxpy": CvxpyBackend}
 
 
-def make_backend(name: str) -> Backend:
+def make_backend(name: str, tol: float | None = None) -> Backend:
+    """The backend registered as `name`; `tol` its accuracy where it has one (`has_tolerance`)."""
     try:
-        return SOLVERS[name]()
+        cls = SOLVERS[name]
     except KeyError:
         raise ValueError(f"unknown solver {name!r}; expected one of {', '.join(SOLVERS)}") from None
+    return cls(tol=tol) if tol is not None and cls.has_tolerance else cls()
