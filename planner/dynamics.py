@@ -163,6 +163,7 @@ def integrate_foh(s0: np.ndarray, controls: np.ndarray, t: np.ndarray, dt: float
     states[:, 0] = x
     times[0] = t[0]
     k1, k2, k3, k4 = (np.empty((n, 6)) for _ in range(4))
+    basis: dict[int, tuple[np.ndarray, ...]] = {}  # Hermite weights by grid steps per RK4 step
     f(x, u_all[:, 0], w, k1)
     m = 0  # grid index of x
     for k in range(len(h)):
@@ -182,9 +183,7 @@ def integrate_foh(s0: np.ndarray, controls: np.ndarray, t: np.ndarray, dt: float
             x_new = x + H / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
             f_new = f(x_new, ub, w, np.empty((n, 6)))
             if steps > 1:  # cubic Hermite between (x, k1) and (x_new, f_new)
-                s = (np.arange(1, steps) / steps)[None, :, None]
-                h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
-                h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
+                h00, h10, h01, h11 = basis.get(steps) or basis.setdefault(steps, _hermite(steps))
                 states[:, m + 1:m + steps] = (h00 * x[:, None] + h10 * H * k1[:, None]
                                               + h01 * x_new[:, None] + h11 * H * f_new[:, None])
             states[:, m + steps] = x_new
@@ -193,3 +192,10 @@ def integrate_foh(s0: np.ndarray, controls: np.ndarray, t: np.ndarray, dt: float
             m += steps
             j += steps
     return times, states.reshape(lead + (total, 6))
+
+
+def _hermite(steps: int) -> tuple[np.ndarray, ...]:
+    """Cubic Hermite weights (h00, h10, h01, h11), each (1, steps - 1, 1), at the grid points
+    strictly inside one RK4 step of `steps` grid steps."""
+    s = (np.arange(1, steps) / steps)[None, :, None]
+    return 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
