@@ -5,6 +5,7 @@ its previous mission."""
 
 from __future__ import annotations
 
+import re
 import threading
 import time
 from contextlib import contextmanager
@@ -89,7 +90,9 @@ def test_link_cut_during_upload_fails_in_bounded_time_and_the_old_mission_stays(
         assert waited <= budget + 0.5, waited
         assert "then system 1" not in str(exc.value)
         assert "no MISSION_REQUEST after the restart" in str(exc.value)
-        assert "system 1" in str(exc.value) and "stalled after item 10" in str(exc.value)
+        # the vehicle's request for the next item may already be inside the relay at the cut
+        assert "system 1" in str(exc.value)
+        assert re.search(r"stalled after item 1[01]:", str(exc.value)), str(exc.value)
         assert "no answer for" in str(exc.value)
         assert ep.missions.items() == old  # partial upload discarded
         relay.loss = 0.0
