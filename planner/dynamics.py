@@ -107,30 +107,58 @@ def foh_flow(s0: np.ndarray, u0: np.ndarray, u1: np.ndarray, h: float, substeps:
             k4 = f(x + dt * k3, ub, wind)
             x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
         return (x,)
-    lead = x.shape[:-1]
-    P = np.broadcast_to(np.eye(6), lead + (6, 6)).copy()
-    Qm = np.zeros(lead + (6, 3))
-    Qp = np.zeros(lead + (6, 3))
+    # the sensitivities side by side, Z = [dS/ds0 | dS/du0 | dS/du1] (..., 6, 12), driven by
+    # dZ/dt = A Z + [0 | B (1 - lam) | B lam] with A's and B's nonzeros written out (Eqs. 26-27)
+    Z = np.zeros(x.shape[:-1] + (6, 12))
+    Z[..., range(6), range(6)] = 1.0
+    du = u1 - u0
+    w = (0.0, 0.0) if wind is None else (wind[0], wind[1])
 
-    def deriv(xs: np.ndarray, Ps: np.ndarray, Qms: np.ndarray, Qps: np.ndarray, lam: float
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        us = u0 + lam * (u1 - u0)
-        A, B = jacobians(xs, us)
-        return (f(xs, us, wind), A @ Ps, A @ Qms + B * (1.0 - lam), A @ Qps + B * lam)
+    def deriv(xs: np.ndarray, Zs: np.ndarray, lam: float) -> tuple[np.ndarray, np.ndarray]:
+        us = u0 + lam * du
+        V, chi, gam = xs[..., 3], xs[..., 4], xs[..., 5]
+        u2, u3 = us[..., 1], us[..., 2]
+        cg, sg, cc, sc = np.cos(gam), np.sin(gam), np.cos(chi), np.sin(chi)
+        vcg, vsg = V * cg, V * sg
+        inv_v, inv_vcg = 1.0 / V, 1.0 / vcg
+        fx = np.empty(xs.shape)
+        fx[..., 0] = vcg * cc + w[0]
+        fx[..., 1] = vcg * sc + w[1]
+        fx[..., 2] = vsg
+        fx[..., 3] = us[..., 0]
+        fx[..., 4] = u2 * inv_vcg
+        fx[..., 5] = u3 * inv_v
+        # A's nonzeros are all in its columns 3..5 (V, chi, gamma)
+        a = np.zeros(xs.shape[:-1] + (6, 3))
+        a[..., 0, 0] = cg * cc
+        a[..., 0, 1] = -vcg * sc
+        a[..., 0, 2] = -vsg * cc
+        a[..., 1, 0] = cg * sc
+        a[..., 1, 1] = vcg * cc
+        a[..., 1, 2] = -vsg * sc
+        a[..., 2, 0] = sg
+        a[..., 2, 2] = vcg
+        a[..., 4, 0] = -u2 * inv_v * inv_vcg
+        a[..., 4, 2] = u2 * sg * inv_vcg / cg
+        a[..., 5, 0] = -u3 * inv_v * inv_v
+        dZ = a @ Zs[..., 3:, :]
+        dZ[..., 3, 6] += 1.0 - lam
+        dZ[..., 3, 9] += lam
+        dZ[..., 4, 7] += inv_vcg * (1.0 - lam)
+        dZ[..., 4, 10] += inv_vcg * lam
+        dZ[..., 5, 8] += inv_v * (1.0 - lam)
+        dZ[..., 5, 11] += inv_v * lam
+        return fx, dZ
 
     for n in range(substeps):
         lams = (n / substeps, (n + 0.5) / substeps, (n + 1) / substeps)
-        k1 = deriv(x, P, Qm, Qp, lams[0])
-        k2 = deriv(x + 0.5 * dt * k1[0], P + 0.5 * dt * k1[1], Qm + 0.5 * dt * k1[2],
-                   Qp + 0.5 * dt * k1[3], lams[1])
-        k3 = deriv(x + 0.5 * dt * k2[0], P + 0.5 * dt * k2[1], Qm + 0.5 * dt * k2[2],
-                   Qp + 0.5 * dt * k2[3], lams[1])
-        k4 = deriv(x + dt * k3[0], P + dt * k3[1], Qm + dt * k3[2], Qp + dt * k3[3], lams[2])
+        k1 = deriv(x, Z, lams[0])
+        k2 = deriv(x + 0.5 * dt * k1[0], Z + 0.5 * dt * k1[1], lams[1])
+        k3 = deriv(x + 0.5 * dt * k2[0], Z + 0.5 * dt * k2[1], lams[1])
+        k4 = deriv(x + dt * k3[0], Z + dt * k3[1], lams[2])
         x = x + dt / 6.0 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
-        P = P + dt / 6.0 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
-        Qm = Qm + dt / 6.0 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
-        Qp = Qp + dt / 6.0 * (k1[3] + 2 * k2[3] + 2 * k3[3] + k4[3])
-    return x, P, Qm, Qp
+        Z = Z + dt / 6.0 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+    return x, Z[..., :6], Z[..., 6:9], Z[..., 9:]
 
 
 RK4_STEP = 0.25  # s, the longest RK4 step of `integrate_foh` (its grid is interpolated between)
