@@ -37,9 +37,13 @@ class Backend:
     name = "base"
     supports_cones = True
     has_tolerance = False  # its constructor takes `tol`
+    tol: float | None = None  # its accuracy, where it has one
 
     def solve(self, program: ConicProgram) -> SolveResult:  # pragma: no cover - interface
         raise NotImplementedError
+
+    def set_tolerance(self, tol: float) -> None:
+        """Solve the next programs to the accuracy `tol` (ignored without `has_tolerance`)."""
 
 
 class ClarabelBackend(Backend):
@@ -50,6 +54,7 @@ class ClarabelBackend(Backend):
         import clarabel
 
         self._clarabel = clarabel
+        self.tol = tol
         self.settings = clarabel.DefaultSettings()
         self.settings.verbose = False
         self.settings.presolve_enable = False  # keeps the data updatable in place
@@ -64,6 +69,23 @@ class ClarabelBackend(Backend):
         self._solver = None
         self._pattern: tuple | None = None
 
+    def set_tolerance(self, tol: float) -> None:
+        """The gap and feasibility tolerances of the next solves; the workspace is kept."""
+        if tol == self.tol:
+            return
+        self.tol = tol
+        self.settings.tol_gap_abs = self.settings.tol_gap_rel = self.settings.tol_feas = tol
+        if self._solver is not None:
+            self._solver.update(settings=self.settings)
+
+    @staticmethod
+    def _layout(program: ConicProgram) -> tuple:
+        return program.pattern, program.A.shape, program.A.nnz
+
+    def reuses(self, program: ConicProgram) -> bool:
+        """The workspace is updated in place for `program` (no new set-up)."""
+        return self._solver is not None and self._pattern == self._layout(program)
+
     def _cones(self, program: ConicProgram) -> list:
         c = self._clarabel
         cones = []
@@ -76,13 +98,15 @@ class ClarabelBackend(Backend):
 
     def solve(self, program: ConicProgram) -> SolveResult:
         t0 = time.perf_counter()
-        P = sp.triu(program.P, format="csc")
-        if self._solver is not None and self._pattern == program.pattern:
-            self._solver.update(q=program.q, A=program.A, b=program.b)
+        pattern = self._layout(program)
+        if self._solver is not None and self._pattern == pattern:
+            # an equal pattern lays A's nonzeros out alike: their values are enough
+            self._solver.update(q=program.q, A=program.A.data, b=program.b)
         else:
+            P = sp.triu(program.P, format="csc")
             self._solver = self._clarabel.DefaultSolver(P, program.q, program.A, program.b,
                                                         self._cones(program), self.settings)
-            self._pattern = program.pattern
+            self._pattern = pattern
         sol = self._solver.solve()
         status = str(sol.status)
         name = {"Solved": "solved", "AlmostSolved": "solved_inaccurate",
@@ -110,6 +134,14 @@ class OsqpBackend(Backend):
         self.max_iter = max_iter
         self._solver = None
         self._pattern: tuple | None = None
+
+    def set_tolerance(self, tol: float) -> None:
+        """The absolute and relative tolerances of the next solves; the workspace is kept."""
+        if tol == self.tol:
+            return
+        self.tol = tol
+        if self._solver is not None:
+            self._solver.update_settings(eps_abs=tol, eps_rel=tol)
 
     def solve(self, program: ConicProgram) -> SolveResult:
         if program.soc:

@@ -104,7 +104,7 @@ def test_the_scp_sets_the_solver_up_again_only_when_the_kept_rows_change(case):
 
         def solve(self, program):  # noqa: ANN001, ANN202
             self.solves += 1
-            if self._solver is None or self._pattern != program.pattern:
+            if not self.reuses(program):
                 self.setups += 1
             return super().solve(program)
 

@@ -35,3 +35,19 @@ def test_an_updated_workspace_solves_like_a_fresh_one(case):
     infeasible = tr.program(nom, np.full(6, 1e-3), ALL_AVOIDANCE)
     r = ClarabelBackend().solve(infeasible)
     assert not r.ok and r.z is None and r.status == "infeasible"
+
+
+def test_a_tolerance_set_on_a_workspace_holds_for_the_next_solves(case):
+    s, tr, nom = case(n=3)
+    program = tr.program(nom, TRUST, ALL_AVOIDANCE)
+    backend = make_backend("clarabel", 1e-8)
+    assert backend.has_tolerance and backend.tol == 1e-8
+    tight = backend.solve(program)
+    backend.set_tolerance(1e-2)  # the same workspace, updated in place
+    loose = backend.solve(program)
+    assert backend.tol == 1e-2 and loose.ok and loose.iterations < tight.iterations
+    backend.set_tolerance(1e-8)
+    again = backend.solve(program)
+    assert again.iterations == tight.iterations
+    np.testing.assert_allclose(again.z, tight.z, atol=1e-6)
+    assert make_backend("cvxpy").tol is None
