@@ -61,6 +61,19 @@ class ScpOptions:
     phase2_trust_scale: float = 0.25  # phase 2 restarts at L0 times this (the paper: 1)
     shrink: float = 0.6  # trust-region factor of the "paper" rule (the paper: 0.5)
     solver: str = "clarabel"
+    # the convex solver's tolerance in phase 1 and while the position trust radius is above
+    # coarse_above x L0 (None: the backend's own throughout); the later steps, which decide
+    # convergence, get the backend's own accuracy (docs/planner.md: why not coarser)
+    coarse_tol: float | None = 1e-4
+    coarse_above: float = 0.005
+    # steps that go to the soft form directly after a hard subproblem failed and the soft step
+    # in its place still needed slack (0: the hard form first at every step)
+    soft_first: int = 1
+    # after this many soft steps in a row with a defect still above 10 x defect_tol, the trust
+    # region counts as collapsed below soft_collapse x L0 (the paper rule only shrinks it from
+    # there: the defect is not going to close)
+    soft_collapse_streak: int = 3
+    soft_collapse: float = 1e-3
 
 
 @dataclass
@@ -75,6 +88,8 @@ class ScpState:
     phase_iteration: int = 0
     failures: int = 0
     soft_streak: int = 0  # consecutive iterations that needed the soft (penalized) form
+    soft_first: int = 0  # steps to go to the soft form directly (a hard subproblem failed, and
+    # the soft step after it still needed slack)
     solve_time: float = 0.0
     history: list[dict[str, Any]] = field(default_factory=list)
     active: ActiveSet | None = None  # every avoidance row used in this phase (the layout kept)
@@ -132,13 +147,32 @@ def solve_scp(tr: Transcription, initial: Nominal, options: ScpOptions | None = 
     A caller that runs the loop a step at a time passes on what one call ended with: `keep`
     (`ScpResult.active`, the avoidance rows laid out, so that an unchanged layout updates the
     solver in place) and `soft` (the soft form and its backend, used when the hard subproblem
-    is infeasible; made on first need otherwise)."""
+    is infeasible; made on first need otherwise).
+
+    The backend's tolerance is its accuracy for the steps that decide convergence; the early
+    steps are solved to `ScpOptions.coarse_tol` and the backend is left as it came."""
     o = options or ScpOptions()
-    rule = make_trust_rule(o.trust_rule, o.shrink)
     backend = backend or make_backend(o.solver)
+    fine_tol = backend.tol
+    soft_backend = None if soft is None else soft[1]
+    soft_tol = None if soft_backend is None else soft_backend.tol
+    try:
+        return _loop(tr, initial, o, backend, log, clearance, keep, soft)
+    finally:
+        if fine_tol is not None:
+            backend.set_tolerance(fine_tol)
+        if soft_backend is not None and soft_tol is not None:
+            soft_backend.set_tolerance(soft_tol)
+
+
+def _loop(tr: Transcription, initial: Nominal, o: ScpOptions, backend: Backend,
+          log: Callable[[dict[str, Any]], None] | None, clearance: Clearance | None,
+          keep: ActiveSet | None, soft: tuple[Transcription, Backend] | None) -> ScpResult:
+    rule = make_trust_rule(o.trust_rule, o.shrink)
     soft_tr: Transcription | None = None if soft is None else soft[0]
     soft_backend: Backend | None = None if soft is None else soft[1]
     t_start = time.perf_counter()
+    fine_tol = backend.tol
     trust0 = np.array(o.trust0, dtype=float)
     eps = np.array(o.eps, dtype=float)
     st = ScpState(nominal=initial.copy(), trust=trust0.copy(), phase=1 if o.two_phase else 2,
@@ -150,6 +184,7 @@ def solve_scp(tr: Transcription, initial: Nominal, options: ScpOptions | None = 
 
     def next_phase() -> None:
         st.phase, st.phase_iteration, st.active = 2, 0, None
+        st.soft_first = 0
         st.trust = trust0 * o.phase2_trust_scale
 
     while st.iteration < o.max_iterations:
@@ -162,10 +197,13 @@ def solve_scp(tr: Transcription, initial: Nominal, options: ScpOptions | None = 
         v_nom = tr.violations(st.nominal, avoid, clr)
         j_old = tr.merit(st.nominal, avoid, clr, v_nom)
         # the hard form first, unless the nominal breaks an avoidance constraint by more than
-        # the trust region can mend (then the hard subproblem would be infeasible)
+        # the trust region can mend, or the last hard subproblem was infeasible and the soft step
+        # after it still needed slack (then the hard subproblem would be infeasible)
         s_nom = summarize(v_nom)
         worst = max(s_nom.get("obstacle", 0.0), 0.5 * s_nom.get("separation", 0.0))
-        if not tr.options.soft and worst > 0.5 * float(np.hypot(st.trust[0], st.trust[1])):
+        if not tr.options.soft and (
+                st.soft_first > 0
+                or worst > 0.5 * float(np.hypot(st.trust[0], st.trust[1]))):
             soft_tr = soft_tr or tr.soft_twin()
             form = soft_tr
         res = prog = None
@@ -173,13 +211,24 @@ def solve_scp(tr: Transcription, initial: Nominal, options: ScpOptions | None = 
         if avoid.obstacles or avoid.separation:
             active = tr.active_avoidance(st.nominal, st.trust, clr)
             st.active = _kept_rows(active, st.active)
+        # a coarse solve while the step is far from the end
+        tol = fine_tol
+        if (fine_tol is not None and o.coarse_tol is not None
+                and (phase == 1 or st.trust[0] > o.coarse_above * trust0[0])):
+            tol = max(fine_tol, o.coarse_tol)
+        hard_failed = False
         if form is tr:
+            if tol is not None:
+                backend.set_tolerance(tol)
             prog = tr.program(st.nominal, st.trust, avoid, clr, active, keep=st.active)
             res = backend.solve(prog)
             st.solve_time += res.solve_time
+            hard_failed = not res.ok
         if res is None or (not res.ok and not tr.options.soft):
             soft_tr = soft_tr or tr.soft_twin()
-            soft_backend = soft_backend or make_backend(o.solver)
+            soft_backend = soft_backend or make_backend(o.solver, fine_tol)
+            if tol is not None:
+                soft_backend.set_tolerance(tol)
             form = soft_tr
             prog = soft_tr.program(st.nominal, st.trust, avoid, clr, active, keep=st.active)
             res = soft_backend.solve(prog)
@@ -203,17 +252,23 @@ def solve_scp(tr: Transcription, initial: Nominal, options: ScpOptions | None = 
         st.soft_streak = st.soft_streak + 1 if form is not tr else 0
         assert res.z is not None
         cand = form.unpack(res.z)
+        slack = form.slack_penalty(res.z)
+        j_lin = form.linear_merit(res.z)
+        if form is not tr:
+            # the hard form is back in reach once a soft step needs no slack
+            needed = slack >= 1e-6 * max(1.0, abs(j_lin))
+            st.soft_first = ((o.soft_first if hard_failed else max(0, st.soft_first - 1)) if needed
+                             else 0)
         step = np.max(np.abs(cand.states - st.nominal.states).reshape(-1, 6), axis=0)
         v_cand = tr.violations(cand, avoid, clr)
         j_new = tr.merit(cand, avoid, clr, v_cand)
-        j_lin = form.linear_merit(res.z)
         predicted = j_old - j_lin
         rho = (j_old - j_new) / predicted if abs(predicted) > 1e-12 else 1.0
         summary = summarize(v_cand)
         reach = float(np.max(step / st.trust))  # 1.0: the step reached the trust region's edge
         decision = rule.update(StepMeasure(trust=st.trust, trust0=trust0, merit_old=j_old,
                                            merit_model=j_lin, rho=rho,
-                                           slack=form.slack_penalty(res.z), reach=reach,
+                                           slack=slack, reach=reach,
                                            soft_streak=st.soft_streak))
         st.trust, accept = decision.trust, decision.accept
         if phase == 1:
@@ -239,7 +294,9 @@ def solve_scp(tr: Transcription, initial: Nominal, options: ScpOptions | None = 
             break
         if phase == 1 and st.phase_iteration >= o.phase1_max_iterations:
             next_phase()
-        elif float(np.max(st.trust / trust0)) < 1e-6:
+        elif float(np.max(st.trust / trust0)) < (
+                o.soft_collapse if (st.soft_streak >= o.soft_collapse_streak
+                                    and summary["defect"] > 10.0 * o.defect_tol) else 1e-6):
             status = ScpStatus.TRUST_REGION_COLLAPSED
             break
     final = violation_summary(tr, st.nominal, ALL_AVOIDANCE, st.clearance)

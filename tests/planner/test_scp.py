@@ -7,7 +7,8 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from rendezvous.planner.scp import ScpOptions, ScpStatus, solve_scp
+from rendezvous.planner.scp import PAPER_TRUST0, ScpOptions, ScpStatus, solve_scp
+from rendezvous.planner.solvers import ClarabelBackend
 
 VOLATILE = ("solve_time",)
 
@@ -60,3 +61,60 @@ def test_statuses_say_why_it_stopped(case):
     assert isinstance(ratio.status, ScpStatus) and len(ratio.iterations) <= 8
     with pytest.raises(ValueError, match="trust_rule"):
         solve_scp(tr, nom, ScpOptions(trust_rule="dogleg"))
+
+
+class RecordingBackend(ClarabelBackend):
+    """Clarabel, recording the tolerance and the status of every solve."""
+
+    def __init__(self, tol: float = 1e-5) -> None:
+        super().__init__(tol=tol)
+        self.calls: list[tuple[float, str]] = []
+
+    def solve(self, program):  # noqa: ANN001, ANN201
+        result = super().solve(program)
+        self.calls.append((self.tol, result.status))
+        return result
+
+
+def test_early_steps_are_coarse_and_the_last_ones_at_the_backends_accuracy(case):
+    s, tr, nom = case(n=3)
+    backend = RecordingBackend(tol=1e-5)
+    res = solve_scp(tr, nom, ScpOptions(), backend=backend)
+    assert res.converged and len(backend.calls) == len(res.iterations)
+    tols = [t for t, _ in backend.calls]
+    phase1 = sum(r["phase"] == 1 for r in res.iterations)
+    assert set(tols[:phase1]) == {ScpOptions().coarse_tol}
+    # coarse while the position trust radius is above coarse_above x L0, then the backend's own
+    coarse = [r["phase"] == 1 or r["trust"] > ScpOptions().coarse_above * PAPER_TRUST0[0]
+              for r in res.iterations]
+    assert tols == [1e-4 if c else 1e-5 for c in coarse] and not coarse[-1]
+    assert backend.tol == 1e-5  # left as it came
+    exact = RecordingBackend(tol=1e-5)
+    solve_scp(tr, nom, replace(ScpOptions(), coarse_tol=None), backend=exact)
+    assert {t for t, _ in exact.calls} == {1e-5}
+
+
+def test_after_an_infeasible_hard_step_the_next_one_goes_to_the_soft_form(case):
+    s, tr, nom = case(n=3)
+    # a trust region far too small to close the guess's defects: every hard subproblem is
+    # infeasible, every soft step needs slack
+    small = replace(ScpOptions(), trust0=tuple(np.array(PAPER_TRUST0) * 1e-4), max_iterations=4)
+    calls = {}
+    for soft_first in (1, 0):
+        backend = RecordingBackend()
+        res = solve_scp(tr, nom, replace(small, soft_first=soft_first), backend=backend)
+        assert all(r["solver_status"] == "solved (soft)" for r in res.iterations)
+        assert {status for _, status in backend.calls} == {"infeasible"}
+        calls[soft_first] = len(backend.calls)
+    assert calls == {1: 2, 0: 4}  # the hard form every other step, or at every step
+
+
+def test_a_soft_streak_that_cannot_close_its_defect_gives_up_early(case):
+    s, tr, nom = case(n=3)
+    tiny = replace(ScpOptions(), two_phase=False, phase2_trust_scale=1e-3, max_iterations=12)
+    res = solve_scp(tr, nom, tiny)
+    assert res.status is ScpStatus.TRUST_REGION_COLLAPSED
+    assert len(res.iterations) == ScpOptions().soft_collapse_streak
+    assert res.iterations[-1]["defect"] > 10 * ScpOptions().defect_tol
+    patient = solve_scp(tr, nom, replace(tiny, soft_collapse=1e-6))
+    assert len(patient.iterations) > len(res.iterations)
