@@ -69,11 +69,25 @@ def plan_for_assignment(scenario: Scenario, assignment: Assignment,
     tr = Transcription(scenario, assignment.points, o.transcription, course_turns=turns)
     nominal = Nominal(S, U, np.array(scenario.zone.center, dtype=float))
     backend = make_backend(o.scp.solver)
-    result = solve_scp(tr, nominal, o.scp, backend=backend, log=log, clearance=tr.no_clearance)
+    last: list[tuple[Nominal, FineCheck]] = []  # the last candidate checked, and its check
+
+    def passes(nom: Nominal) -> bool:
+        """The fine-grid check of a candidate the SCP would stop at before (34)."""
+        check = fine_check(scenario, assignment.points, nom.states, nom.controls, o.fine_dt)
+        last[:] = [(nom, check)]
+        return check.passes(scenario, FORMATION_TOLERANCE)
+
+    def check_of(res: ScpResult) -> FineCheck:
+        if last and last[0][0] is res.nominal:
+            return last[0][1]
+        return fine_check(scenario, assignment.points, res.nominal.states, res.nominal.controls,
+                          o.fine_dt)
+
+    result = solve_scp(tr, nominal, o.scp, backend=backend, log=log, clearance=tr.no_clearance,
+                       settled=passes)
     iterations = list(result.iterations)
     solve_time = result.solve_time
-    check = fine_check(scenario, assignment.points, result.nominal.states,
-                       result.nominal.controls, o.fine_dt)
+    check = check_of(result)
     repairs = 0
     messages: list[str] = []
     while (result.converged and not check.passes(scenario, FORMATION_TOLERANCE)
@@ -91,14 +105,14 @@ def plan_for_assignment(scenario: Scenario, assignment: Assignment,
         messages.append(f"repair round {repairs}: " + "; ".join(check.failures(scenario)))
         scp2 = replace(o.scp, two_phase=False, phase2_trust_scale=o.repair_trust_scale,
                        max_iterations=max(10, o.scp.max_iterations // 3))
-        again = solve_scp(tr, result.nominal, scp2, backend=backend, log=log, clearance=margins)
+        again = solve_scp(tr, result.nominal, scp2, backend=backend, log=log, clearance=margins,
+                          settled=passes)
         for row in again.iterations:
             row = dict(row, iteration=len(iterations) + 1, repair=repairs)
             iterations.append(row)
         solve_time += again.solve_time
         result = again
-        check = fine_check(scenario, assignment.points, result.nominal.states,
-                           result.nominal.controls, o.fine_dt)
+        check = check_of(result)
     status = PlanStatus.of(result.status)
     if status is PlanStatus.CONVERGED and not check.passes(scenario, FORMATION_TOLERANCE):
         status = PlanStatus.FINE_CHECK_FAILED

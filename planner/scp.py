@@ -74,6 +74,10 @@ class ScpOptions:
     # there: the defect is not going to close)
     soft_collapse_streak: int = 3
     soft_collapse: float = 1e-3
+    # phase 2 also ends when every constraint holds, the step is within eps in position and
+    # altitude, the objective changed by at most settled_tol (relative) and the caller's
+    # `settled` test accepts the candidate (None: only (34))
+    settled_tol: float | None = 1e-4
 
 
 @dataclass
@@ -140,7 +144,8 @@ def phase_avoidance(phase: int, options: ScpOptions) -> Avoid:
 def solve_scp(tr: Transcription, initial: Nominal, options: ScpOptions | None = None,
               backend: Backend | None = None, log: Callable[[dict[str, Any]], None] | None = None,
               clearance: Clearance | None = None, keep: ActiveSet | None = None,
-              soft: tuple[Transcription, Backend] | None = None) -> ScpResult:
+              soft: tuple[Transcription, Backend] | None = None,
+              settled: Callable[[Nominal], bool] | None = None) -> ScpResult:
     """Run Algorithm 1 from `initial` with the margins `clearance` (none by default) and return
     the last accepted trajectory with a status and the margins it ended with.
 
@@ -148,6 +153,12 @@ def solve_scp(tr: Transcription, initial: Nominal, options: ScpOptions | None = 
     (`ScpResult.active`, the avoidance rows laid out, so that an unchanged layout updates the
     solver in place) and `soft` (the soft form and its backend, used when the hard subproblem
     is infeasible; made on first need otherwise).
+
+    `settled`: the caller's test of a phase-2 candidate that holds every constraint at the nodes,
+    moved within eps in position and altitude and left the objective within
+    `ScpOptions.settled_tol`, but still steps further in speed or the angles (at the trust
+    region's edge, on the flat valleys of the objective); when it accepts, the loop stops there
+    as converged (the low level passes the fine-grid check).
 
     The backend's tolerance is its accuracy for the steps that decide convergence; the early
     steps are solved to `ScpOptions.coarse_tol` and the backend is left as it came."""
@@ -157,7 +168,7 @@ def solve_scp(tr: Transcription, initial: Nominal, options: ScpOptions | None = 
     soft_backend = None if soft is None else soft[1]
     soft_tol = None if soft_backend is None else soft_backend.tol
     try:
-        return _loop(tr, initial, o, backend, log, clearance, keep, soft)
+        return _loop(tr, initial, o, backend, log, clearance, keep, soft, settled)
     finally:
         if fine_tol is not None:
             backend.set_tolerance(fine_tol)
@@ -167,7 +178,8 @@ def solve_scp(tr: Transcription, initial: Nominal, options: ScpOptions | None = 
 
 def _loop(tr: Transcription, initial: Nominal, o: ScpOptions, backend: Backend,
           log: Callable[[dict[str, Any]], None] | None, clearance: Clearance | None,
-          keep: ActiveSet | None, soft: tuple[Transcription, Backend] | None) -> ScpResult:
+          keep: ActiveSet | None, soft: tuple[Transcription, Backend] | None,
+          settled: Callable[[Nominal], bool] | None) -> ScpResult:
     rule = make_trust_rule(o.trust_rule, o.shrink)
     soft_tr: Transcription | None = None if soft is None else soft[0]
     soft_backend: Backend | None = None if soft is None else soft[1]
@@ -277,6 +289,11 @@ def _loop(tr: Transcription, initial: Nominal, o: ScpOptions, backend: Backend,
         else:
             small_step = bool(np.all(step < eps))
             done = accept and small_step and satisfied(summary, o)
+            if (not done and accept and settled is not None and o.settled_tol is not None
+                    and bool(np.all(step[:3] < eps[:3])) and satisfied(summary, o)):
+                cost_old = tr.control_cost(st.nominal.controls)
+                if abs(tr.control_cost(cand.controls) - cost_old) <= o.settled_tol * cost_old:
+                    done = row["settled"] = settled(cand)
         row.update(cost=tr.control_cost(cand.controls), merit=j_new, predicted=predicted,
                    rho=float(rho), defect=summary["defect"],
                    defect_position_m=summary["defect_position_m"],

@@ -111,12 +111,16 @@ def test_an_airspeed_dip_between_the_nodes_brings_in_the_midpoint_speed_bounds()
     from rendezvous.testing.generate import suite_case
 
     # a slow two-UAV column that rides its minimum speed: the quadratic airspeed between the
-    # nodes dips below the band until the bound holds at the midpoints too
+    # nodes dips below the band until the bound holds at the midpoints too (with the SCP run to
+    # (34): the default one stops earlier on a settled objective, where the dip is within the
+    # tolerance)
     s = suite_case(62, 0).scenario
-    dipping = plan(s, PlanOptions(low=LowLevelOptions(repair_rounds=0), fallback_guess=None))
+    scp = ScpOptions(settled_tol=None)
+    dipping = plan(s, PlanOptions(low=LowLevelOptions(repair_rounds=0, scp=scp),
+                                  fallback_guess=None))
     assert dipping.status == "fine_check_failed"
     assert dipping.info.fine_check.bound_excess["speed"] > BOUND_TOLERANCE["speed"]
-    p = plan(s)
+    p = plan(s, PlanOptions(low=LowLevelOptions(scp=scp)))
     assert p.status == "converged"
     assert p.info.fine_check.bound_excess["speed"] <= BOUND_TOLERANCE["speed"]
     assert any("speed limit exceeded" in m for m in p.info.attempts[0].messages)
@@ -191,3 +195,16 @@ def test_a_failed_plan_exits_1_and_names_what_is_violated(configs, tmp_path, run
     assert "max_iterations" in out or "trust_region" in out
     data = json.loads((tmp_path / "plan.json").read_text())
     assert data["status"] != "converged" and data["diagnosis"]
+
+
+def test_an_scp_stopped_on_a_settled_objective_delivers_the_fine_check_of_its_plan(configs):
+    from rendezvous.planner.assignment import assign
+    from rendezvous.planner.fine_check import fine_check
+    from rendezvous.planner.lowlevel import plan_for_assignment
+
+    s = load_scenario(configs / "paper-v.toml")
+    a = assign(s)
+    low = plan_for_assignment(s, a)
+    assert low.status == "converged" and low.iterations[-1].get("settled") is True
+    fresh = fine_check(s, a.points, low.nominal.states, low.nominal.controls, 0.05)
+    assert fresh.summary() == low.check.summary()

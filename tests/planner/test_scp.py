@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from rendezvous.planner.scp import PAPER_TRUST0, ScpOptions, ScpStatus, solve_scp
+from rendezvous.planner.scp import PAPER_TRUST0, ScpOptions, ScpStatus, satisfied, solve_scp
 from rendezvous.planner.solvers import ClarabelBackend
 
 VOLATILE = ("solve_time",)
@@ -118,3 +118,26 @@ def test_a_soft_streak_that_cannot_close_its_defect_gives_up_early(case):
     assert res.iterations[-1]["defect"] > 10 * ScpOptions().defect_tol
     patient = solve_scp(tr, nom, replace(tiny, soft_collapse=1e-6))
     assert len(patient.iterations) > len(res.iterations)
+
+
+def test_a_settled_objective_ends_phase_two_only_when_the_callers_test_accepts(case):
+    s, tr, nom = case(n=3)
+    plain = solve_scp(tr, nom, ScpOptions())
+    asked = []
+
+    def refuse(candidate):  # noqa: ANN001, ANN202
+        asked.append(candidate)
+        return False
+
+    refused = solve_scp(tr, nom, ScpOptions(), settled=refuse)
+    assert asked and refused.converged
+    assert [{k: v for k, v in r.items() if k != "settled"} for r in rows(refused)] == rows(plain)
+    early = solve_scp(tr, nom, ScpOptions(), settled=lambda candidate: True)
+    assert early.converged and early.iterations[-1]["settled"] is True
+    assert len(early.iterations) < len(plain.iterations)
+    assert satisfied(early.violations, ScpOptions())
+    last = early.iterations[-1]
+    assert last["step_position_m"] < ScpOptions().eps[0]
+    assert abs(last["cost"] - early.iterations[-2]["cost"]) <= 1e-4 * early.iterations[-2]["cost"]
+    off = solve_scp(tr, nom, replace(ScpOptions(), settled_tol=None), settled=lambda c: True)
+    assert rows(off) == rows(plain)
