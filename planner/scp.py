@@ -6,11 +6,12 @@ rule is a strategy from `rendezvous.planner.kernel.trust` ("paper" by default, o
 ratio rule creeps further along the flat valleys of the L2 objective, sometimes to a lower
 objective, at two to three times the iterations).
 Convergence is the paper's (34), |s - s_bar| < eps componentwise, together with every constraint
-of the phase satisfied on the nonlinear problem; otherwise the status says why it stopped
-(`rendezvous.planner.status.ScpStatus`).
-Defaults measured on the paper's cases (tests/bench): shrink 0.6 instead of 0.5, phase 1 capped at
-5 iterations, phase 2 restarting at L0 / 4; all six paper and J3Cub cases converge in 18-20
-iterations with objectives within about 1 % of the CasADi/IPOPT baseline or better.
+of the phase satisfied on the nonlinear problem; in phase 2 also a settled objective with (34) in
+position and altitude when the caller's test (the low level's fine-grid check) accepts the
+candidate. Otherwise the status says why it stopped (`rendezvous.planner.status.ScpStatus`).
+Defaults measured on the paper's cases and the generated suite (docs/planner.md): shrink 0.6
+instead of 0.5, phase 1 capped at 5 iterations, phase 2 restarting at L0 / 4, the early
+subproblems solved coarsely, the soft form directly after an infeasible hard step.
 The iteration state lives in one `ScpState` (the margins included); every iteration adds a row
 to the table. The result carries the margins the loop ended with, for the repair rounds.
 """
