@@ -24,6 +24,8 @@ BAND_MARGIN = 0.1  # of the planning speed band kept clear of either limit by th
 RAMP_FRACTION = 0.5  # of the weakest tangential acceleration limit the timed ramps use
 MAX_RADIUS_FACTOR = 6.0  # the timed guess stretches a path by radius up to this times r_i
 STRETCH_MARGIN = 0.1  # of the band above the minimum speed that sets the stretched length
+RADIUS_ROUNDS = 6  # grid refinements (33 points each) of the stretched radius
+CRUISE_ROUNDS = 7  # grid refinements (33 points each) of the timed cruise speed
 MAX_LOOPS = 0  # loops the timed guess may add at the start (0: measured costlier than the SCP's own)
 
 
@@ -109,16 +111,26 @@ def _distance(t: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
 
 
+def _covered(t: np.ndarray, v0: float, vc: np.ndarray, vf: float, accel: float) -> np.ndarray:
+    """The distance the profile of each cruise speed in `vc` (M,) covers by t[-1] (`_profile`)."""
+    tf = float(t[-1])
+    a = np.maximum(accel, (np.abs(vc - v0) + np.abs(vf - vc)) / tf * 1.0001)[:, None]
+    t1, t2 = np.abs(vc - v0)[:, None] / a, np.abs(vf - vc)[:, None] / a
+    v = np.where(t < t1, v0 + np.sign(vc - v0)[:, None] * a * t, vc[:, None])
+    v = np.where(t > tf - t2, vf + np.sign(vc - vf)[:, None] * a * (tf - t), v)
+    return np.sum(0.5 * (v[:, 1:] + v[:, :-1]) * np.diff(t), axis=1)
+
+
 def _cruise_for(length: float, t: np.ndarray, v0: float, vf: float, accel: float,
                 band: tuple[float, float]) -> float:
-    """The cruise speed within `band` whose profile covers `length` (the nearest bound if none)."""
+    """The cruise speed within `band` whose profile covers `length` (the nearest bound if none):
+    the first of a grid of speeds that covers it, the grid refined around it."""
     lo, hi = band
-    for _ in range(50):
-        mid = 0.5 * (lo + hi)
-        if _distance(t, _profile(t, v0, mid, vf, accel))[-1] < length:
-            lo = mid
-        else:
-            hi = mid
+    for _ in range(CRUISE_ROUNDS):
+        grid = np.linspace(lo, hi, 33)
+        covers = _covered(t, v0, grid, vf, accel) >= length
+        k = int(np.argmax(covers)) if covers.any() else len(grid)
+        lo, hi = (grid[k - 1] if k > 0 else lo), (grid[k] if k < len(grid) else hi)
     return 0.5 * (lo + hi)
 
 
@@ -144,17 +156,24 @@ def _stretched(start: np.ndarray, goal: np.ndarray, r0: float, r_min: float, nee
         best = shortest_path(start, goal, float(radii[k]))
         if k > 0 and lengths[k - 1] < need:  # the smallest radius that makes up the length
             lo, hi = float(radii[k - 1]), float(radii[k])
-            for _ in range(30):
-                mid = 0.5 * (lo + hi)
-                if shortest_path(start, goal, mid).length >= need:
-                    hi = mid
-                else:
-                    lo = mid
+            for _ in range(RADIUS_ROUNDS):  # the first of a grid that does, the grid refined
+                grid = np.linspace(lo, hi, 33)
+                fit = shortest(np.repeat(start[None], len(grid), 0),
+                               np.repeat(goal[None], len(grid), 0), grid)[0] >= need
+                fit[-1] = True  # hi makes it up
+                i = int(np.argmax(fit))
+                lo, hi = float(grid[max(i - 1, 0)]), float(grid[i])
             cand = shortest_path(start, goal, hi)
             if need <= cand.length <= most:
                 best = cand
         return best
-    candidates = [base] + [shortest_path(start, goal, float(r)) for r in radii]
+    def gap(length: float) -> float:
+        return max(need - length, length - most, 0.0)
+
+    gaps = np.maximum(np.maximum(need - lengths, lengths - most), 0.0)
+    k = int(np.argmin(gaps))  # the first radius nearest the interval, unless the base is as near
+    candidates = [base if gap(base.length) <= gaps[k] else shortest_path(start, goal,
+                                                                         float(radii[k]))]
     for loops in range(1, MAX_LOOPS + 1):
         looped = [_with_loops(shortest_path(start, goal, r), loops)
                   for r in np.linspace(r_min, MAX_RADIUS_FACTOR * r0, 40)]
@@ -162,7 +181,7 @@ def _stretched(start: np.ndarray, goal: np.ndarray, r0: float, r_min: float, nee
         if fitting:
             return min(fitting, key=lambda p: p.length)
         candidates += looped
-    return min(candidates, key=lambda p: max(need - p.length, p.length - most, 0.0))
+    return min(candidates, key=lambda p: gap(p.length))
 
 
 def timed_guess(scenario: Scenario, assignment: Assignment) -> list[Trajectory]:

@@ -63,3 +63,27 @@ def test_timed_guess_leaves_a_path_that_fits_the_time(configs):
         # same path: the end course (its multiple of 2 pi) and the end point agree
         assert g.states[-1, 4] == pytest.approx(d.states[-1, 4])
         assert np.allclose(g.states[-1, :3], d.states[-1, :3])
+
+
+def test_the_timed_cruise_covers_the_path_and_the_stretch_takes_the_smallest_radius():
+    from rendezvous.planner import guess
+    from rendezvous.planner.dubins import shortest_path
+
+    t = np.linspace(0.0, 80.0, 801)
+    for length in (1800.0, 2400.0, 3000.0):
+        vc = guess._cruise_for(length, t, 30.0, 30.0, 2.5, (22.0, 40.0))
+        covered = guess._distance(t, guess._profile(t, 30.0, vc, 30.0, 2.5))[-1]
+        assert abs(covered - length) < 1e-6
+    # out of reach: the nearest bound of the band
+    assert guess._cruise_for(1.0, t, 30.0, 30.0, 2.5, (22.0, 40.0)) == pytest.approx(22.0)
+    assert guess._cruise_for(1e6, t, 30.0, 30.0, 2.5, (22.0, 40.0)) == pytest.approx(40.0)
+    start, goal = np.array([0.0, 0.0, 0.0]), np.array([0.0, 600.0, np.pi])
+    path = guess._stretched(start, goal, 100.0, 50.0, 1300.0, 1600.0)
+    assert 1300.0 <= path.length <= 1300.0 + 1e-3
+    assert shortest_path(start, goal, path.radius * (1.0 - 1e-6)).length < 1300.0
+    # nothing fits: the radius whose path is nearest the interval
+    near = guess._stretched(start, goal, 100.0, 50.0, 1000.0, 1010.0)
+    radii = 100.0 * np.geomspace(1.0, guess.MAX_RADIUS_FACTOR, 48)
+    gaps = [max(1000.0 - p.length, p.length - 1010.0, 0.0)
+            for p in (shortest_path(start, goal, float(r)) for r in radii)]
+    assert near.radius == pytest.approx(float(radii[int(np.argmin(gaps))]))
