@@ -20,6 +20,14 @@ PX4) or DO_SET_MODE AUTO (ArduPilot); MAVSDK's `start_mission()` with --backend 
 report has when its start went out and when the vehicle acknowledged, from the release. If any
 vehicle failed before the gate, none is started: a formation rendezvous needs all of them.
 
+A job with `switch_to` hands a new mission to a vehicle already flying one: once the new mission
+is verified (the vehicle flies its old one meanwhile: the old list stays until the new one is
+complete) its current item is set at once (`set_current`: MAV_CMD_DO_SET_MISSION_CURRENT, else
+the MISSION_SET_CURRENT message), without a mode change. A vehicle flying AUTO carries on with a
+new mission from its current item *number*, which in the new mission is another point: the
+switch is what puts it on the right one. MAV_CMD_MISSION_START cannot do it on ArduPlane, which
+refuses one that names a first item (DENIED) and otherwise only enters AUTO.
+
 Progress of every vehicle is shown on one line (`rendezvous.infra.progress.Progress`).
 """
 
@@ -67,6 +75,10 @@ class UploadJob:
     build: Callable[[Any], Missions]  # autopilot name (or VehicleFacts with facts=True) -> the items
     facts: bool = False  # read the vehicle's airspeed band (ArduPilot, pymavlink) and pass VehicleFacts
     expected: ExpectedStart | None = None  # where the vehicle must be before upload and start
+    # a flying vehicle's item to switch to once the new mission is verified (the hand-over of a new
+    # mission in flight: DO_SET_MISSION_CURRENT, which ArduPlane and our SITL obey in AUTO at once;
+    # ArduPlane refuses a MISSION_START with a first item); not with `start`
+    switch_to: int | None = None
 
 
 @dataclass
@@ -261,6 +273,13 @@ def _run_vehicle(job: UploadJob, session: Any, report: VehicleReport, *, autopil
         upload_verified(session, missions.mission, MISSION_TYPE_MISSION, ap, attempts, report)
         report.verified = True
         report.progress = "verified"
+        if job.switch_to is not None:
+            report.stage = "switch"
+            t_sw = time.monotonic()
+            session.set_current(job.switch_to)
+            report.extra["switched_to"] = job.switch_to
+            report.extra["switch_ack_s"] = time.monotonic() - t_sw
+            report.progress = f"switched to item {job.switch_to}"
         if not start:
             report.stage = "done"
             report.ok = True
@@ -318,6 +337,9 @@ def upload_all(jobs: list[UploadJob], *, backend: str = "pymavlink", autopilot: 
     planned for a given instant); links: open links (by `Link.key`) to use, left open."""
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}")
+    if start and any(j.switch_to is not None for j in jobs):
+        raise ValueError("an upload either starts the missions together or switches flying vehicles "
+                         "to an item (switch_to), not both")
     if backend == "mavsdk" and signing is not None:
         raise ValueError("MAVSDK has no MAVLink2 signing: use the pymavlink backend with a signing key")
     reports = [VehicleReport(uav=j.vehicle.uav, label=j.vehicle.label) for j in jobs]

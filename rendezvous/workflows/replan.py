@@ -18,8 +18,9 @@ hand over the changed missions, report every replan.
    whose trajectory changed gets its new mission there (`handover`): by default over MAVLink
    (`mavlink_handover`: the upload client used for real autopilots uploads and verifies every
    new mission while the vehicles fly AUTO, the fleet serviced with its clock stopped, then
-   MAV_CMD_MISSION_START with first = last = the item of the hand-over node, because a vehicle
-   given a mission in AUTO carries on from its current item number, as ArduPlane does), or
+   sets the current item to the item of the hand-over node with DO_SET_MISSION_CURRENT, because
+   a vehicle given a mission in AUTO carries on from its current item number, as ArduPlane does),
+   or
    in-process through the vehicle's Python API (`hand_over`). A vehicle that does not take its
    new mission (`refuse` lists such vehicles, for tests) keeps its old one; the others keep their
    new ones if the mixed plan still holds the separation at its nodes, and otherwise go back to
@@ -75,7 +76,7 @@ class ReplanLoopOptions:
     partial_gain: float = 0.5
     refuse: tuple[int, ...] = ()  # UAVs that do not take a new mission (tests)
     # how new missions reach the vehicles: "mavlink" (uploaded and verified by the upload client
-    # while they fly AUTO, then MISSION_START at the item of the hand-over node) or "in-process"
+    # while they fly AUTO, then DO_SET_MISSION_CURRENT to the item of the hand-over node) or "in-process"
     # (the vehicle's Python API)
     handover: str = "mavlink"
     replan_options: Any = None  # rendezvous.planner.replan.ReplanOptions
@@ -381,7 +382,7 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
     flight = {"airframe": scenario.sim.airframe, "wind_mps": list(wind0),
               "wind_step": ([o.wind_step[0], list(o.wind_step[1])] if o.wind_step else None),
               "planned_wind_mps": list(first.scenario.wind), "replanning": o.enabled,
-              "mission_handover": ("MAVLink upload + MISSION_START" if o.handover == "mavlink"
+              "mission_handover": ("MAVLink upload + DO_SET_MISSION_CURRENT" if o.handover == "mavlink"
                                    else "in-process (on_mission_changed + on_mission_start)")}
     report = flight_report(current, log, scenario.verify, scenario.separation, seqs,
                            {"total_s": time.perf_counter() - t_wall}, flight, planned)
@@ -419,10 +420,10 @@ def hand_over(vehicle: Any, items: list[Any], seq: int, now: float) -> int:
 def mavlink_handover(fleet: Any, missions: dict[int, tuple[list[Any], int]],
                      timeout: float = 20.0) -> dict[int, str]:
     """Upload each UAV's (items, first seq) over MAVLink with the upload client used for real
-    autopilots (verified by download), then start each at its item with MAV_CMD_MISSION_START
-    (first = last = that item) through the same client's commands; the fleet's endpoints are
-    serviced meanwhile and its clock stands still (lockstep). UAV id -> "" when taken, else what
-    went wrong."""
+    autopilots (verified by download), and switch each to its item at once
+    (`rendezvous.mav.gcs.upload.UploadJob.switch_to`: DO_SET_MISSION_CURRENT, which ArduPlane
+    obeys in AUTO too); the fleet's endpoints are serviced meanwhile and its clock stands still
+    (lockstep). UAV id -> "" when taken, else what went wrong."""
     import threading
 
     from rendezvous.mav.gcs.upload import Missions, UploadJob, upload_all
@@ -432,16 +433,13 @@ def mavlink_handover(fleet: Any, missions: dict[int, tuple[list[Any], int]],
     conns = {u: (c, sid) for u, c, sid in fleet.connections}
     vehicles = {u: Vehicle(uav=u, connection=conns[u][0], link=parse_link(conns[u][0]),
                            system_id=conns[u][1]) for u in missions}
-    jobs = [UploadJob(vehicles[u], lambda autopilot, items=items: Missions(list(items)))
-            for u, (items, _) in missions.items()]
+    jobs = [UploadJob(vehicles[u], lambda autopilot, items=items: Missions(list(items)), switch_to=seq)
+            for u, (items, seq) in missions.items()]
     out = {u: "upload did not finish" for u in missions}
 
     def work() -> None:
         for r in upload_all(jobs, attempts=2):
-            out[r.uav] = "" if r.ok else f"upload: {r.stage}: {r.error}"
-        for u, (_, seq) in missions.items():
-            if not out[u]:
-                out[u] = _mission_start(vehicles[u], seq, timeout)
+            out[r.uav] = "" if r.ok else f"{r.stage}: {r.error}"
 
     worker = threading.Thread(target=work, name="replan hand-over", daemon=True)
     worker.start()
@@ -450,25 +448,6 @@ def mavlink_handover(fleet: Any, missions: dict[int, tuple[list[Any], int]],
         fleet.service()
         fleet.wait_sockets(0.002)
     return dict(out)
-
-
-def _mission_start(vehicle: Any, seq: int, timeout: float) -> str:
-    """MAV_CMD_MISSION_START at item `seq` (first = last) by the pymavlink client: "" when
-    accepted, else what went wrong."""
-    from rendezvous.mav.dialect import MAV_CMD_MISSION_START, MAV_RESULT_ACCEPTED
-    from rendezvous.mav.gcs.protocol import MavlinkLink, PymavlinkSession, command_result_name
-
-    link = MavlinkLink(vehicle.link)
-    try:
-        session = PymavlinkSession(link, vehicle.system_id, vehicle.component_id, vehicle.label)
-        session.connect(timeout)
-        result = session.client.command(MAV_CMD_MISSION_START, seq, seq)
-    except Exception as exc:  # noqa: BLE001 - the hand-over records it and keeps the old mission
-        return f"MISSION_START: {exc}"
-    finally:
-        link.close()
-    return ("" if result == MAV_RESULT_ACCEPTED
-            else f"MISSION_START refused ({command_result_name(result)})")
 
 
 def settled(o: ReplanLoopOptions, estimates: list[tuple[float, float, float, float]]) -> bool:

@@ -1,0 +1,100 @@
+"""A new mission handed to a real ArduPlane SITL in flight (binary from $RENDEZVOUS_ARDUPLANE):
+the upload client uploads and verifies it while the aircraft flies its old mission in AUTO, then
+switches it to the hand-over item (`UploadJob.switch_to`); the aircraft never leaves AUTO, flies
+to that item of the new mission; ArduPlane refuses a MISSION_START that names a first item, which
+is why the hand-over sets the current item instead."""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import pytest
+from rendezvous.mav.dialect import MAV_CMD_MISSION_START, MAV_RESULT_DENIED
+from rendezvous.mav.gcs.protocol import MavlinkLink, PymavlinkSession
+from rendezvous.mav.gcs.upload import Missions, UploadJob, upload_all
+from rendezvous.mav.gcs.vehicles import Vehicle
+from rendezvous.mav.links import parse_link
+from rendezvous.mav.missions.geodesy import geodetic_to_local, local_to_geodetic
+from rendezvous.mav.missions.items import CMD_NAV_WAYPOINT, FRAME_GLOBAL_INT, MissionItem
+from rendezvous.planner.scenario import load_scenario
+from rendezvous.sim.arduplane import find_arduplane, why_no_arduplane
+from rendezvous.sim.arduplane_fleet import MODE_AUTO, ArduPlaneFleet, ArduPlaneFleetOptions
+
+BINARY = find_arduplane()
+pytestmark = pytest.mark.skipif(BINARY is None, reason=f"no ArduPlane SITL: {why_no_arduplane()}")
+ROOT = Path(__file__).resolve().parents[2]
+SPEEDUP = 10.0
+
+
+def waypoints(points: list[tuple[float, float]], h: float, origin: object) -> list[MissionItem]:
+    """Item 0 (ArduPilot's home, overwritten) and a NAV_WAYPOINT at each local (x, y) at altitude h."""
+    items = [MissionItem(seq=0, frame=FRAME_GLOBAL_INT, command=CMD_NAV_WAYPOINT)]
+    for x, y in points:
+        lat, lon, alt = (float(v) for v in local_to_geodetic(x, y, h, origin))
+        items.append(MissionItem(seq=len(items), frame=FRAME_GLOBAL_INT, command=CMD_NAV_WAYPOINT,
+                                 x=round(lat * 1e7), y=round(lon * 1e7), z=alt))
+    return items
+
+
+def test_arduplane_takes_a_new_mission_in_flight_at_the_hand_over_item():
+    scenario = load_scenario(ROOT / "configs" / "paper-v-arduplane.toml").first(1)
+    x0, y0, h0 = (float(v) for v in scenario.uavs[0].position[:3])
+    old = waypoints([(x0 + 500.0 * k, y0) for k in range(1, 8)], h0, scenario.origin)
+    new = waypoints([(x0 + 500.0 * k, y0 + 1500.0) for k in range(1, 8)], h0, scenario.origin)
+    seq = 4  # the hand-over item of the new mission
+    target = (x0 + 2000.0, y0 + 1500.0)
+    with ArduPlaneFleet(scenario, ArduPlaneFleetOptions(binary=BINARY, speedup=SPEEDUP)) as fleet:
+        fleet.start()
+        fleet.wait_holding(300.0)
+        uav, conn, sysid = fleet.connections[0]
+        vehicle = Vehicle(uav=uav, connection=conn, link=parse_link(conn), system_id=sysid)
+        link = MavlinkLink(vehicle.link)
+        seen: list[tuple[float, str, int]] = []  # (our time, kind, mode or current item)
+
+        def tap(msg: object) -> None:
+            kind = msg.get_type()
+            if kind == "HEARTBEAT" and msg.type == 1:  # the aircraft's own (fixed wing)
+                seen.append((time.monotonic(), kind, int(msg.custom_mode)))
+            elif kind == "MISSION_CURRENT":
+                seen.append((time.monotonic(), kind, int(msg.seq)))
+
+        try:
+            s = PymavlinkSession(link, sysid)
+            s.channel.taps.append(tap)
+            s.connect(10.0)
+            links = {vehicle.link.key: link}
+            # the old mission, started in AUTO from the loiter
+            r = upload_all([UploadJob(vehicle, lambda _ap: Missions(old))], start=True, links=links)[0]
+            assert r.ok, r.error
+            assert s.channel.wait_for(lambda: getattr(s.channel.latest.get("MISSION_CURRENT"), "seq", 0) >= 2,
+                                      120.0 / SPEEDUP + 10.0), "the old mission did not get to its item 2"
+            t_handover = time.monotonic()
+            r = upload_all([UploadJob(vehicle, lambda _ap: Missions(new), switch_to=seq)], links=links)[0]
+            assert r.ok, r.error
+            assert r.verified and r.extra["switched_to"] == seq
+            current = lambda: getattr(s.channel.latest.get("MISSION_CURRENT"), "seq", 0)  # noqa: E731
+            assert s.channel.wait_for(lambda: current() == seq, 2.0), "not switched to the hand-over item"
+
+            def distance() -> float:
+                m = s.channel.latest["GLOBAL_POSITION_INT"]
+                x, y, _ = geodetic_to_local(m.lat / 1e7, m.lon / 1e7, m.alt / 1e3, scenario.origin)
+                return math.hypot(float(x) - target[0], float(y) - target[1])
+
+            d0 = distance()
+            time.sleep(15.0 / SPEEDUP)  # 15 s of flight
+            d1 = distance()
+            assert d0 - d1 > 200.0, f"not flying to the hand-over item: {d0:.0f} m -> {d1:.0f} m"
+            assert getattr(s.channel.latest.get("MISSION_CURRENT"), "seq", None) == seq
+            # ArduPlane's MISSION_START with a first item: refused (it supports none), the current
+            # item kept
+            assert s.client.command(MAV_CMD_MISSION_START, 2, 2) == MAV_RESULT_DENIED
+            time.sleep(2.0)
+            assert s.channel.latest["MISSION_CURRENT"].seq == seq
+            modes = {m for t, kind, m in seen if kind == "HEARTBEAT" and t >= t_handover}
+            assert modes == {MODE_AUTO}, f"left AUTO during the hand-over: modes {sorted(modes)}"
+            items = [c for t, kind, c in seen if kind == "MISSION_CURRENT" and t >= t_handover]
+            assert items and set(items) <= {2, 3, seq}, items  # no detour through other items
+        finally:
+            link.close()
