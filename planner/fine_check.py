@@ -122,7 +122,7 @@ def fine_check(scenario: Scenario, points: tuple[int, ...], states: np.ndarray,
         i, m, o = np.unravel_index(np.argmin(clr), clr.shape)
         min_clr, clr_at = float(clr[i, m, o]), (int(i), int(o), float(t[m]))
     lim = s.limits
-    vlo, vhi = lim.planning_speed
+    vlo, vhi = lim.planning_speed_band(x[:, 0, 3], t)  # each UAV's band from its start speed
     bound_excess = {
         "altitude": float(max(0.0, np.max(lim.altitude[0] - x[..., 2]),
                               np.max(x[..., 2] - lim.altitude[1]))),

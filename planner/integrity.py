@@ -164,13 +164,16 @@ def _flight_faults(plan: Plan, trs: list, points: tuple[int, ...], t: np.ndarray
         out.append(Fault("zone", f"the formation ends {zone:.1f} m outside the rendezvous zone at "
                                  f"t = {t[-1]:.1f} s", None, float(t[-1])))
     lim = s.limits
-    for key, col, (lo, hi) in (("altitude", 2, lim.altitude), ("speed", 3, lim.planning_speed),
+    for key, col, (lo, hi) in (("altitude", 2, lim.altitude),
+                               ("speed", 3, lim.planning_speed_band(x[:, 0, 3], t)),
                                ("flight_path_angle", 5, lim.flight_path_angle)):
+        lo, hi = np.broadcast_to(lo, x.shape[:2]), np.broadcast_to(hi, x.shape[:2])
         over = np.maximum(lo - x[..., col], x[..., col] - hi)
         i, m = np.unravel_index(np.argmax(over), over.shape)
         if over[i, m] > BOUND_TOLERANCE[key]:
-            out.append(Fault("bounds", f"UAV {ids[i]}: {key} {x[i, m, col]:.4g} is outside [{lo:.4g}, "
-                                       f"{hi:.4g}] at t = {t[m]:.1f} s", ids[i], float(t[m])))
+            out.append(Fault("bounds", f"UAV {ids[i]}: {key} {x[i, m, col]:.4g} is outside "
+                                       f"[{lo[i, m]:.4g}, {hi[i, m]:.4g}] at t = {t[m]:.1f} s", ids[i],
+                             float(t[m])))
     e = getattr(fc, "energy_over", None)
     if e is not None:
         i, m = np.unravel_index(np.argmax(e), e.shape)

@@ -139,6 +139,9 @@ class Limits:
     separation_margin: float = DEFAULT_SEPARATION_MARGIN  # m added to R when planning
     obstacle_margin: float = DEFAULT_OBSTACLE_MARGIN  # m added to every obstacle radius when planning
     speed_headroom: float = 0.0  # m/s kept away from both speed limits when planning
+    # m/s^2 at which the headroom band closes in on a UAV that starts outside it (0: every UAV
+    # starts inside it); a plan handed over in flight starts from whatever speed the aircraft has
+    speed_headroom_ramp: float = 0.0
 
     @property
     def u_min(self) -> np.ndarray:
@@ -152,6 +155,20 @@ class Limits:
     def planning_speed(self) -> tuple[float, float]:
         """Speed band the planner may use: the limits less the headroom on both sides."""
         return self.speed[0] + self.speed_headroom, self.speed[1] - self.speed_headroom
+
+    def planning_speed_band(self, v0: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi), each (N, M): the speed band of UAVs starting at speeds `v0` (N,) at times `t`
+        (M,) since the start: `planning_speed`, widened for a UAV that starts outside it by what
+        it has not yet been able to close at `speed_headroom_ramp` m/s^2 (within `speed`)."""
+        v0 = np.asarray(v0, dtype=float)[:, None]
+        t = np.asarray(t, dtype=float)[None, :]
+        lo, hi = self.planning_speed
+        if self.speed_headroom_ramp <= 0.0:
+            shape = (v0.shape[0], t.shape[1])
+            return np.full(shape, lo), np.full(shape, hi)
+        r = self.speed_headroom_ramp * t
+        return (np.clip(v0 + r, min(self.speed[0], lo), lo),
+                np.clip(v0 - r, hi, max(self.speed[1], hi)))
 
 
 @dataclass(frozen=True)
@@ -261,6 +278,8 @@ class Scenario:
             "separation_margin": lim.separation_margin, "obstacle_margin": lim.obstacle_margin,
             "speed_headroom": lim.speed_headroom,
         }
+        if lim.speed_headroom_ramp > 0.0:
+            limits["speed_headroom_ramp"] = lim.speed_headroom_ramp
         if math.isfinite(lim.x[0]) or math.isfinite(lim.x[1]):
             limits["x"] = list(lim.x)
         if math.isfinite(lim.y[0]) or math.isfinite(lim.y[1]):
@@ -408,6 +427,7 @@ def _limits(r: TableReader) -> Limits:
         separation_margin=r.number("separation_margin", DEFAULT_SEPARATION_MARGIN, minimum=0.0),
         obstacle_margin=r.number("obstacle_margin", DEFAULT_OBSTACLE_MARGIN, minimum=0.0),
         speed_headroom=headroom,
+        speed_headroom_ramp=r.number("speed_headroom_ramp", 0.0, minimum=0.0),
     )
 
 

@@ -77,8 +77,10 @@ class UploadJob:
     expected: ExpectedStart | None = None  # where the vehicle must be before upload and start
     # a flying vehicle's item to switch to once the new mission is verified (the hand-over of a new
     # mission in flight: DO_SET_MISSION_CURRENT, which ArduPlane and our SITL obey in AUTO at once;
-    # ArduPlane refuses a MISSION_START with a first item); not with `start`
-    switch_to: int | None = None
+    # ArduPlane refuses a MISSION_START with a first item); not with `start`. A callable is asked
+    # for the item once the mission is verified (the item still ahead at that moment; None: no
+    # switch needed)
+    switch_to: int | Callable[[], int | None] | None = None
 
 
 @dataclass
@@ -276,10 +278,13 @@ def _run_vehicle(job: UploadJob, session: Any, report: VehicleReport, *, autopil
         if job.switch_to is not None:
             report.stage = "switch"
             t_sw = time.monotonic()
-            session.set_current(job.switch_to)
-            report.extra["switched_to"] = job.switch_to
-            report.extra["switch_ack_s"] = time.monotonic() - t_sw
-            report.progress = f"switched to item {job.switch_to}"
+            seq = job.switch_to() if callable(job.switch_to) else job.switch_to
+            report.extra["switched_to"] = seq
+            if seq is not None:
+                session.set_current(seq)
+                report.extra["switched_at"] = t_sw
+                report.extra["switch_ack_s"] = time.monotonic() - t_sw
+                report.progress = f"switched to item {seq}"
         if not start:
             report.stage = "done"
             report.ok = True

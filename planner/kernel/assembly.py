@@ -224,8 +224,8 @@ def build_static(problem: ProblemData, layout: VariableLayout, options: Transcri
     b[b_slices["term"]] = _terminal_rhs(p, ds).ravel()
     if o.midpoint_speed:
         # the first interval starts from the given state: never ask more of it than where it is
-        hi = np.full((N, K), p.state_hi[3])
-        lo = np.full((N, K), p.state_lo[3])
+        hi = np.broadcast_to(p.state_hi[..., 3], (N, K)).copy()
+        lo = np.broadcast_to(p.state_lo[..., 3], (N, K)).copy()
         hi[:, 0] = np.maximum(hi[:, 0], p.s0[:, 3])
         lo[:, 0] = np.minimum(lo[:, 0], p.s0[:, 3])
         b[b_slices["v_mid_hi"]] = (hi / ds[3]).ravel()

@@ -30,7 +30,8 @@ class ProblemData:
     obs_radius: np.ndarray  # (O,) radius grown by the scenario's tracking margin
     energy: EnergyRateLimits | None  # the energy-rate band, None without one
     du: np.ndarray  # (3,) control scale: the larger control bound of each component
-    state_lo: np.ndarray  # (6,) state bounds at nodes 1..K (course unbounded)
+    state_lo: np.ndarray  # (6,) state bounds at nodes 1..K (course unbounded); (N, K, 6) with a
+    # speed band per UAV and node (limits.speed_headroom_ramp)
     state_hi: np.ndarray
     course_turns: np.ndarray  # (N,) multiple of 2 pi each terminal course is held at
 
@@ -64,9 +65,17 @@ def problem_data(scenario: Scenario, points: tuple[int, ...],
     sep = required_separation(s, points)
     lim = s.limits
     lo_v, hi_v = lim.planning_speed
+    state_lo = np.array([lim.x[0], lim.y[0], lim.altitude[0], lo_v, -np.inf, lim.flight_path_angle[0]])
+    state_hi = np.array([lim.x[1], lim.y[1], lim.altitude[1], hi_v, np.inf, lim.flight_path_angle[1]])
+    t = np.linspace(0.0, s.rendezvous_time, s.intervals + 1)
+    if lim.speed_headroom_ramp > 0.0:  # the speed band of each UAV at each node 1..K
+        v_lo, v_hi = lim.planning_speed_band(np.array([u.state[3] for u in s.uavs]), t[1:])
+        state_lo = np.broadcast_to(state_lo, (n, s.intervals, 6)).copy()
+        state_hi = np.broadcast_to(state_hi, (n, s.intervals, 6)).copy()
+        state_lo[..., 3], state_hi[..., 3] = v_lo, v_hi
     return ProblemData(
         scenario=s, points=points, N=n, K=s.intervals, h=s.step,
-        t=np.linspace(0.0, s.rendezvous_time, s.intervals + 1),
+        t=t,
         wind=np.array(s.wind, dtype=float) if any(s.wind) else None,
         s0=np.array([u.state for u in s.uavs]),
         pairs=pairs, pair_need=sep[pairs[:, 0], pairs[:, 1]],
@@ -75,9 +84,6 @@ def problem_data(scenario: Scenario, points: tuple[int, ...],
         obs_radius=np.array([o.radius for o in s.obstacles], dtype=float) + lim.obstacle_margin,
         energy=lim.energy_rate,
         du=np.maximum(np.abs(lim.u_min), np.abs(lim.u_max)),
-        state_lo=np.array([lim.x[0], lim.y[0], lim.altitude[0], lo_v, -np.inf,
-                           lim.flight_path_angle[0]]),
-        state_hi=np.array([lim.x[1], lim.y[1], lim.altitude[1], hi_v, np.inf,
-                           lim.flight_path_angle[1]]),
+        state_lo=state_lo, state_hi=state_hi,
         course_turns=(np.zeros(n) if course_turns is None else np.asarray(course_turns, dtype=float)),
     )

@@ -1,7 +1,8 @@
 """The `rendezvous fly` and `rendezvous demo` verbs, and `rendezvous bench fly`.
 
     rendezvous fly SCENARIO.toml --out DIR --live --vehicles vehicles.toml [--lead S]
-                   [--supervisor on|off] [--backend ...] [--force] [--quiet] [planner options]
+                   [--supervisor on|off] [--replan] [--backend ...] [--force] [--quiet]
+                   [planner options]
     rendezvous fly SCENARIO.toml --out DIR [--plan plan.json] [--wind N E] [--turbulence S]
                    [--autopilot ardupilot|px4|generic] [--backend pymavlink|mavsdk] [--force]
                    [--quiet] [the planner's options: --objective, --solver, ...]
@@ -63,6 +64,9 @@ def register(sub: Any, bench: Any) -> None:
                    help="with --live: seconds (vehicle clock) from reading the states to the common start")
     p.add_argument("--supervisor", choices=("on", "off"), default="on",
                    help="with --live: the ground station's time-on-target airspeed commands (default on)")
+    p.add_argument("--replan", action="store_true",
+                   help="with --live: estimate the wind from telemetry, replan the rest of the flight and "
+                        "hand the changed missions over in flight (rendezvous.workflows.live_replan)")
     add_plan_options(p)
     p.set_defaults(func=cmd_fly)
 
@@ -138,6 +142,11 @@ def cmd_fly(args: argparse.Namespace) -> int:
 
     if args.live or args.vehicles is not None:
         return _run_live(args, plan_options_from_args(args))
+    if args.replan:
+        from rendezvous.infra.errors import InputError
+
+        raise InputError(None, "--replan", "with --live only (our SITL fleet replans with "
+                                           "`rendezvous fly-replan`)")
     return _run(args.scenario, args.out, args.plan, plan_options_from_args(args), args)[0]
 
 
@@ -155,6 +164,8 @@ def _run_live(args: argparse.Namespace, plan_options: Any) -> int:
                                              "--live `fly` starts its own SITL fleet")
     if args.vehicles is None:
         raise InputError(None, "--live", "needs --vehicles FILE (the flying fleet)")
+    if args.replan and args.supervisor != "on":
+        raise InputError(None, "--replan", "needs --supervisor on (it follows the replanned flight)")
     for flag, given in (("--plan", args.plan is not None), ("--wind", args.wind is not None),
                         ("--turbulence", args.turbulence is not None)):
         if given:
@@ -163,7 +174,7 @@ def _run_live(args: argparse.Namespace, plan_options: Any) -> int:
     scenario = load_scenario(args.scenario)
     vehicles = load_vehicles(args.vehicles)
     options = LiveOptions(lead=args.lead, supervisor=args.supervisor == "on", backend=args.backend,
-                          force=args.force, quiet=args.quiet)
+                          force=args.force, quiet=args.quiet, replan=args.replan)
     try:
         result = fly_live(scenario, vehicles, args.out, plan_options, options)
     except FlyError as exc:

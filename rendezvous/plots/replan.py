@@ -1,7 +1,8 @@
 """replans.png: the wind estimate and every replan of a flight against time (matplotlib, PNG).
 
 Top: the fleet's wind estimate (north and east, with its 1-sigma band) against the air the flight
-really had, and a vertical line at every replan (solid: missions handed over; dashed: not used).
+really had (when the report knows it), and a vertical line at every replan (solid: missions
+handed over; dashed: not used).
 Bottom: each replan's solve time (wall and CPU) and the 0.3 s target, labelled with its trigger.
 """
 
@@ -19,8 +20,11 @@ import numpy as np  # noqa: E402
 SOLVE_TARGET = 0.3  # s
 
 
-def _true_wind(report: dict[str, Any], t: np.ndarray) -> np.ndarray:
+def _true_wind(report: dict[str, Any], t: np.ndarray) -> np.ndarray | None:
+    """The air the flight had (None: not known, as on a live fleet)."""
     fl = report["flight"]
+    if fl.get("wind_mps") is None:
+        return None
     w = np.tile(np.asarray(fl["wind_mps"], dtype=float), (len(t), 1))
     step = fl.get("wind_step")
     if step:
@@ -43,8 +47,9 @@ def plot_replans(report: dict[str, Any], path: str | Path) -> None:
             ax1.fill_between(t, val - s, val + s, color=color, alpha=0.2)
         tt = np.linspace(0.0, float(t[-1]), 400)
         w = _true_wind(report, tt)
-        ax1.plot(tt, w[:, 0], "--", color="tab:blue", lw=1, label="true north")
-        ax1.plot(tt, w[:, 1], "--", color="tab:orange", lw=1, label="true east")
+        if w is not None:
+            ax1.plot(tt, w[:, 0], "--", color="tab:blue", lw=1, label="true north")
+            ax1.plot(tt, w[:, 1], "--", color="tab:orange", lw=1, label="true east")
     for r in replans:
         used = bool(r.get("vehicles_updated"))
         ax1.axvline(r["t_s"], color="k", ls="-" if used else ":", lw=1)

@@ -19,7 +19,9 @@ or `rendezvous sitl --backend arduplane`):
    starts them together at the predicted instant (the start gate opens then);
 5. records the flight from telemetry (`rendezvous.workflows.live_log`) until every UAV is
    `verify.margin_after` seconds past the rendezvous time (or `verify.timeout` later), with the
-   time-on-target supervisor (`rendezvous.workflows.supervisor`) sending airspeed commands when on;
+   time-on-target supervisor (`rendezvous.workflows.supervisor`) sending airspeed commands when on,
+   and with `replan` the in-flight replanner (`rendezvous.workflows.live_replan`: the wind from
+   telemetry, the rest of the flight replanned and the changed missions handed over in flight);
 6. writes plan.json, plan.png, missions/, flight.csv, report.json and flight.png as `fly` does
    (`rendezvous.sim.report.flight_report`), all or nothing.
 Times in the outputs are seconds since the common start, on each vehicle's own clock.
@@ -68,6 +70,10 @@ class LiveOptions:
     plan_attempts: int = 4  # states read and planned again while the planner does not converge
     accept_flyable: bool = True  # fly a plan that did not converge but is flyable (`flyable_faults`)
     supervisor_options: Any = None  # rendezvous.workflows.supervisor.SupervisorOptions; None: defaults
+    # in-flight replanning (rendezvous.workflows.live_replan): the wind estimated from telemetry,
+    # the rest replanned and the changed missions handed over in flight
+    replan: bool = False
+    replan_options: Any = None  # rendezvous.workflows.live_replan.LiveReplanOptions; None: defaults
     mission_options: Any = None  # rendezvous.mav.missions.build.MissionOptions; None: defaults
 
 
@@ -447,26 +453,44 @@ def _run(scenario: Scenario, vehicles: list[Any], fleet: _Fleet, o: LiveOptions,
 
         supervisor = Supervisor(plan, {v.uav: missions[v.uav] for v in vehicles}, fleet.sessions,
                                 fleet.telemetry, boot0, home, bands, rates, o.supervisor_options)
+    replanner = None
+    if o.replan:
+        from rendezvous.workflows.live_replan import LiveReplanner
+
+        replanner = LiveReplanner(plan, missions, {u: m.options for u, m in missions.items()},
+                                  {v.uav: v for v in vehicles}, fleet.sessions, fleet.telemetry,
+                                  fleet.links, boot0, home, rate, supervisor, o.replan_options, o.quiet)
     t0 = time.perf_counter()
     tf = scenario.rendezvous_time
     ver = scenario.verify
     end_t, limit_t = tf + ver.margin_after, tf + ver.margin_after + ver.timeout
     progress = Progress("flight", quiet=o.quiet)
     deadline = time.monotonic() + o.max_wall
-    while True:
-        now = time.monotonic()
-        t_now = min(fleet.telemetry[u].vehicle_time(now, rates[u]) - boot0[u] for u in rates)
-        if supervisor is not None:
-            supervisor.step(now)
-        passed = [u for u in rates if any(s >= missions[u].rendezvous_seq
-                                          for _, s in fleet.telemetry[u].reached_since(boot0[u]))]
-        progress.update(f"t = {t_now:6.1f} s (rendezvous at {tf:g} s), {len(passed)}/{len(rates)} UAVs past "
-                        "their rendezvous point" + (f"; {supervisor.status()}" if supervisor else ""))
-        if (t_now >= end_t and len(passed) == len(rates)) or t_now >= limit_t:
-            break
-        if now > deadline:
-            raise FlyError(f"the flight did not end within {o.max_wall:g} s of wall time")
-        time.sleep(0.1 if supervisor is None else supervisor.period / rate)
+    flown = missions  # each UAV's mission flown now, and since when (vehicle time)
+    since = {u: 0.0 for u in rates}
+    try:
+        while True:
+            now = time.monotonic()
+            t_now = min(fleet.telemetry[u].vehicle_time(now, rates[u]) - boot0[u] for u in rates)
+            if supervisor is not None:
+                supervisor.step(now)
+            if replanner is not None:
+                replanner.step(now)
+                flown, since = replanner.missions, {u: replanner.switched_at.get(u, 0.0) for u in rates}
+            passed = [u for u in rates if any(s >= flown[u].rendezvous_seq for _, s in
+                                              fleet.telemetry[u].reached_since(boot0[u] + since[u]))]
+            progress.update(f"t = {t_now:6.1f} s (rendezvous at {tf:g} s), {len(passed)}/{len(rates)} UAVs "
+                            "past their rendezvous point"
+                            + (f"; {supervisor.status()}" if supervisor else "")
+                            + (f"; {len(replanner.records)} replans" if replanner else ""))
+            if (t_now >= end_t and len(passed) == len(rates)) or t_now >= limit_t:
+                break
+            if now > deadline:
+                raise FlyError(f"the flight did not end within {o.max_wall:g} s of wall time")
+            time.sleep(0.1 if supervisor is None else supervisor.period / rate)
+    finally:
+        if replanner is not None:
+            replanner.close()
     wall["flight_s"] = time.perf_counter() - t0
     progress.done(f"recorded {t_now:.1f} s of flight")
 
@@ -479,11 +503,20 @@ def _run(scenario: Scenario, vehicles: list[Any], fleet: _Fleet, o: LiveOptions,
     t0 = time.perf_counter()
     log = flight_log(fleet.telemetry, boot0, t_now, home, o.record_rate,
                      supervisor.errors() if supervisor else None)
-    planned = planned_track(plan, 1.0 / log.rate)
+    first_plan = plan
+    if replanner is not None:
+        from rendezvous.workflows.replan import _planned_track
+
+        plan, missions = replanner.plan, replanner.missions  # the flight as last replanned
+        for u, t_sw in replanner.switched_at.items():  # its rendezvous item, after its last switch
+            log.reached[u] = [e for e in log.reached.get(u, []) if e[0] >= t_sw - 1e-9]
+        planned = _planned_track(replanner.segments, 1.0 / log.rate)
+    else:
+        planned = planned_track(plan, 1.0 / log.rate)
     flight = {"live": True, "airframe": "ArduPlane SITL or real aircraft (live)",
               "vehicle_clock_rate": rate, "lead_s": o.lead, "start_late_s": late,
               "plan_accepted": accepted, "plan_attempts": attempt, "plan_warnings": warnings,
-              "planned_wind_mps": list(plan.scenario.wind),
+              "planned_wind_mps": list(first_plan.scenario.wind), "replanning": o.replan,
               "reported_wind_mps": {str(u): t.wind for u, t in fleet.telemetry.items()},
               "airspeed_band_mps_eas": {str(u): None if b is None else [b.minimum, b.maximum]
                                         for u, b in bands.items()},
@@ -494,8 +527,15 @@ def _run(scenario: Scenario, vehicles: list[Any], fleet: _Fleet, o: LiveOptions,
               "stopped": "finished" if t_now < limit_t else "timeout"}
     seqs = {u: m.rendezvous_seq for u, m in missions.items()}
     report = flight_report(plan, log, ver, scenario.separation, seqs, wall, flight, planned)
+    if replanner is not None:
+        report["replans"] = replanner.records
+        report["wind_estimates"] = replanner.wind_estimates()
     log.write_csv(tmp / "flight.csv")
     plot_flight_report(plan, log, report, tmp / "flight.png", planned)
+    if replanner is not None:
+        from rendezvous.plots.replan import plot_replans
+
+        plot_replans(report, tmp / "replans.png")
     wall["report_s"] = time.perf_counter() - t0
     wall["total_s"] = time.perf_counter() - t_start
     wall["cpu_s"] = time.process_time() - cpu0

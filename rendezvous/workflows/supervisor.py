@@ -31,7 +31,8 @@ A vehicle without an airspeed band (our own SITL vehicles keep their own time) i
 its lateness is recorded, nothing is sent, so the two never fight. A telemetry gap (no position
 for `gap` s of ours) stops the commands to that vehicle until positions come back, and is
 reported (count, longest). Whatever it does, the vehicles keep flying their missions: it never
-changes a mode or an item; after the formation leg it stops commanding.
+changes a mode or an item; after the formation leg it stops commanding. After an in-flight replan
+(`rendezvous.workflows.live_replan`) it follows the new plan (`follow`).
 """
 
 from __future__ import annotations
@@ -92,19 +93,23 @@ class _Track:
     history: list[tuple[float, float, float, float]] = field(default_factory=list)  # t, d, ref error, cmd
 
 
-def reference_tracks(plan: Plan, ahead_time: float, dt: float = 0.1) -> dict[int, tuple[np.ndarray, ...]]:
+def reference_tracks(plan: Plan, ahead_time: float, dt: float = 0.1,
+                     track: tuple[np.ndarray, np.ndarray] | None = None) -> dict[int, tuple[np.ndarray, ...]]:
     """UAV id -> (times, positions (M, 3), ground speeds) of the plan's trajectory then the formation
-    leg (`ahead_time` s along the final ground velocity)."""
+    leg (`ahead_time` s along the final ground velocity). `track`: the planned (times, states
+    (N, M, 6)) to use instead of the plan's re-integrated one (a flight replanned in flight: each
+    plan flown from its hand-over on)."""
     from rendezvous.sim.report import planned_track
 
-    t, states = planned_track(plan, dt)
+    t, states = planned_track(plan, dt) if track is None else track
     vf = final_ground_velocity(plan.scenario)
-    extra = np.arange(dt, ahead_time + 1e-9, dt)
+    step = float(t[1] - t[0]) if len(t) > 1 else dt
+    extra = np.arange(step, ahead_time + 1e-9, step)
+    wind = np.asarray(plan.scenario.wind, dtype=float)
     out = {}
     for i, tr in enumerate(plan.trajectories):
         s = states[i]
         p = np.vstack([s[:, :3], s[-1, :3] + extra[:, None] * vf[None, :]])
-        wind = np.asarray(plan.scenario.wind, dtype=float)
         gv = np.column_stack([s[:, 3] * np.cos(s[:, 4]) * np.cos(s[:, 5]) + wind[0],
                               s[:, 3] * np.sin(s[:, 4]) * np.cos(s[:, 5]) + wind[1]])
         g = np.concatenate([np.hypot(gv[:, 0], gv[:, 1]), np.full(len(extra), math.hypot(vf[0], vf[1]))])
@@ -133,6 +138,15 @@ class Supervisor:
         self.tf = plan.scenario.rendezvous_time
         self.end = self.tf + ahead
         self._ml = mavlink_module()
+
+    def follow(self, plan: Plan, track: tuple[np.ndarray, np.ndarray]) -> None:
+        """Take `plan` (the whole flight as replanned in flight) and its planned `track` (times,
+        states (N, M, 6): each plan flown from its hand-over on) as every vehicle's reference from
+        now on; what was sent and recorded is kept."""
+        refs = reference_tracks(plan, self.end - self.tf, track=track)
+        for u, tr in self.tracks.items():
+            tr.t, tr.p, tr.g = refs[u]
+            tr.index = min(tr.index, len(tr.t) - 2)
 
     # -- the loop ----------------------------------------------------------------------------------
     def step(self, now: float | None = None) -> None:

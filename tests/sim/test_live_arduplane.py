@@ -1,7 +1,8 @@
 """`fly --live` on real ArduPlane SITL aircraft (slow; binary from $RENDEZVOUS_ARDUPLANE): two
 aircraft held in loiters at the paper V starts (ArduPlane twin config) are planned from their
 live states, uploaded, started together and recorded from telemetry, with the time-on-target
-supervisor commanding their airspeeds; the report keeps time and separation."""
+supervisor commanding their airspeeds; the report keeps time and separation. In a wind the plan
+does not know, the wind is estimated in flight and the rest replanned and handed over."""
 
 from __future__ import annotations
 
@@ -63,3 +64,31 @@ def test_two_arduplanes_fly_live_with_the_supervisor(tmp_path):
     t = sorted({float(row["t_s"]) for row in rows})
     assert t[0] == 0.0 and t[-1] >= scenario.rendezvous_time and math.isclose(t[1] - t[0], 0.1, abs_tol=1e-6)
     assert result.report["wall_time_s"]["cpu_s"] > 0
+
+
+def test_two_arduplanes_in_an_unknown_wind_are_replanned_in_flight(tmp_path):
+    scenario = load_scenario(ROOT / "configs" / "paper-v-arduplane.toml").first(2)
+    wind = (5.0, 0.0)  # from the south, unknown to the plan
+    with ArduPlaneFleet(scenario, ArduPlaneFleetOptions(binary=BINARY, speedup=4.0, wind=wind)) as fleet:
+        fleet.start()
+        fleet.wait_holding(300.0)
+        vehicles = [Vehicle(uav=u, connection=c, link=parse_link(c), system_id=s)
+                    for u, c, s in fleet.connections]
+        result = fly_live(scenario, vehicles, tmp_path / "out",
+                          options=LiveOptions(lead=60.0, supervisor=True, replan=True, quiet=True))
+    out = tmp_path / "out"
+    assert (out / "replans.png").stat().st_size > 0
+    r = json.loads((out / "report.json").read_text())
+    assert r["flight"]["replanning"] is True
+    used = [p for p in r["replans"] if p["vehicles_updated"]]
+    assert used, r["replans"]
+    first = used[0]
+    assert first["wind_estimate"]["north_mps"] == pytest.approx(5.0, abs=0.5)
+    assert first["handover_errors"] == {} and first["t_start_s"] > first["t_s"]
+    assert {"t_s", "trigger", "wind_estimate", "objective", "solve_time_s", "vehicles_updated",
+            "handover_wall_s", "measured_states"} <= set(first)
+    # every UAV reached the rendezvous item of its last mission, on time and separated
+    assert r["checks"]["rendezvous_reached"]["pass"]
+    assert r["arrival_spread_s"] <= 0.5
+    assert r["min_separation_m"]["value"] >= scenario.separation
+    assert result.report["replans"] == r["replans"]

@@ -1,0 +1,386 @@
+"""In-flight replanning on a live MAVLink fleet (`rendezvous fly --live --replan`): the wind from
+telemetry, the rest of the flight replanned, the changed missions handed over while the aircraft
+fly AUTO.
+
+`LiveReplanner`, driven by the live flight loop (`rendezvous.workflows.live`) beside the
+supervisor, `step(now)` several times a second:
+1. every vehicle's GLOBAL_POSITION_INT, ATTITUDE, VFR_HUD and WIND go to the fleet wind estimator
+   (`rendezvous.mav.gcs.wind`) as they arrive (a tap on each vehicle's channel);
+2. every `check_every` s of vehicle time it decides with the in-process loop's rule
+   (`rendezvous.workflows.replan.settled` and `decide`: the estimate certain and settled, and
+   differing from the plan's wind, or the plan flown in it predicted to miss the formation or the
+   separation);
+3. a replan (`rendezvous.planner.replan.replan`) runs in a worker thread, the supervisor
+   commanding meanwhile: from every vehicle's last position report (extrapolated to a common
+   instant, air-relative in the estimated wind), taking effect at the first plan node at least
+   `latency` s of vehicle time later. On a real-time fleet the solve happens in that time: the
+   latency is `wall_budget` s of ours at the vehicles' clock rate plus `margin`. With the
+   supervisor on, the state at that node is the plan's there plus today's position deviation,
+   flown in the new air (`supervised_states`: the supervisor holds the schedule until then);
+   without it, the planner's prediction from the measured state;
+4. the same worker builds the changed UAVs' missions with the first upload's options (airspeed
+   band, formation leg, node simplification), each behind the unchanged part of the mission flown
+   before the hand-over (`spliced`: the vehicle carries on from its current item number into the
+   new part by itself), uploads and verifies them on the run's links while the aircraft fly, and
+   switches a vehicle already past the splice to the NAV item of its first node still `margin` s
+   ahead (`rendezvous.mav.gcs.upload.UploadJob.switch_to`: DO_SET_MISSION_CURRENT; the aircraft
+   stays in AUTO). A vehicle whose upload or switch failed is given its old mission back (switched
+   to its first node still ahead); the others keep their new ones if the mixed plan keeps the
+   separation at its nodes, else they go back to their old ones too;
+5. back in the loop (`step`), the plan flown becomes the supervisor's reference and each UAV's
+   mission its new one; `records` has every replan (time, trigger, wind estimate, objective,
+   solve time, vehicles updated, hand-over times) for report.json, `segments` the plans flown
+   from each hand-over for the report's planned track.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from rendezvous.mav.missions.geodesy import geodetic_to_local
+from rendezvous.planner.plan_io import Plan
+
+LIVE_HEADROOM = 3.0  # m/s of speed headroom in a live replan (docs/arduplane.md)
+LIVE_RAMP = 0.25  # m/s^2 at which the band closes in on an aircraft handed over outside it
+
+
+@dataclass(frozen=True)
+class LiveReplanOptions:
+    # the decision rule and its thresholds: rendezvous.workflows.replan.ReplanLoopOptions (its
+    # flight and hand-over fields are the in-process loop's and are not used here)
+    loop: Any = None
+    # trust in ArduPilot's WIND message (its EKF's estimate) against the fit from airspeed and
+    # heading (docs/arduplane.md: how far each was from the SITL's wind)
+    wind_message_sigma: float = 0.05  # m/s
+    wall_budget: float = 2.0  # s of ours for the solve of a replan (its states are predicted to then)
+    margin: float = 2.0  # s (vehicle clock) kept ahead of the switch
+    # rendezvous.planner.replan.ReplanOptions (latency is set here); None: `LIVE_REPLAN` (the
+    # headroom the supervisor keeps for the autopilot's own errors once the wind is known, and a
+    # band of its own for an aircraft handed over outside it)
+    replan_options: Any = None
+
+
+@dataclass
+class _Job:
+    record: dict[str, Any]
+    result: Any = None  # ReplanResult
+    missions: dict[int, Any] = field(default_factory=dict)
+    taken: list[int] = field(default_factory=list)
+    refused: list[int] = field(default_factory=list)
+    reverted: list[int] = field(default_factory=list)
+    plan: Plan | None = None  # the plan flown after this job (None: unchanged)
+
+
+def live_states(telemetry: dict[int, Any], boot0: dict[int, float], home: Any,
+                wind: tuple[float, float]) -> tuple[float, dict[int, np.ndarray]]:
+    """(t, UAV id -> (x, y, h, V, chi, gamma)): every vehicle's last position report moved on
+    with its ground velocity to the latest of them (t: s since the common start, vehicle clock),
+    V, chi and gamma of its velocity relative to the air moving at `wind`."""
+    lasts = {u: tel.last() for u, tel in telemetry.items()}
+    lasts = {u: r for u, r in lasts.items() if r is not None}
+    if not lasts:
+        return math.nan, {}
+    t = max(float(r[0] - boot0[u]) for u, r in lasts.items())
+    out = {}
+    for u, r in lasts.items():
+        dt = t - float(r[0] - boot0[u])
+        x, y, h = (float(v) for v in geodetic_to_local(r[2], r[3], r[4], home))
+        vn, ve, vu = float(r[5]), float(r[6]), -float(r[7])
+        an, ae = vn - wind[0], ve - wind[1]
+        v = math.sqrt(an * an + ae * ae + vu * vu)
+        out[u] = np.array([x + vn * dt, y + ve * dt, h + vu * dt, v, math.atan2(ae, an),
+                           math.asin(max(-1.0, min(1.0, vu / max(v, 1.0))))])
+    return t, out
+
+
+def supervised_states(plan: Plan, t_measured: float, states: dict[int, np.ndarray],
+                      wind: tuple[float, float], latency: float) -> tuple[float, dict[int, np.ndarray]]:
+    """(t_h, UAV id -> state at t_h): where each aircraft will be at the first plan node t_h at
+    least `latency` s after `t_measured`, for a fleet the supervisor keeps on the plan's ground
+    track and schedule: the plan's node at t_h plus the aircraft's present position deviation,
+    its planned ground velocity there (in the plan's wind) flown in the air of `wind`.
+
+    The planner's own prediction (`rendezvous.planner.replan.predict_states`: the plan's
+    controls flown from the measured state in the new wind) is what an unsupervised aircraft
+    does; a supervised one speeds up or slows down to hold the schedule instead."""
+    from rendezvous.planner.replan import start_node
+
+    k = start_node(plan, t_measured, latency)
+    k = min(k, len(plan.trajectories[0].t) - 1)
+    t_h = float(plan.trajectories[0].t[k])
+    w_plan = np.asarray(plan.scenario.wind, dtype=float)
+    w = np.asarray(wind, dtype=float)
+    out = {}
+    for u, s in states.items():
+        tr = plan.trajectory(u)
+        now = np.array([np.interp(t_measured, tr.t, tr.states[:, c]) for c in range(3)])
+        x = tr.states[k]
+        v, chi, gam = float(x[3]), float(x[4]), float(x[5])
+        air = np.array([v * math.cos(chi) * math.cos(gam), v * math.sin(chi) * math.cos(gam),
+                        v * math.sin(gam)])
+        air[:2] += w_plan - w  # the same ground velocity in the new air
+        va = float(np.linalg.norm(air))
+        out[u] = np.array([*(x[:3] + np.asarray(s[:3]) - now), va, math.atan2(air[1], air[0]),
+                           math.asin(max(-1.0, min(1.0, air[2] / max(va, 1.0))))])
+    return t_h, out
+
+
+def spliced(old: Any, old_t0: float, new: Any, t_start: float) -> tuple[Any, int]:
+    """(mission, cut): `new` (a `TimedMission` of the rest of the flight from `t_start`) behind
+    the part of `old` (the mission flown, its time 0 at `old_t0`) before it: `old`'s items before
+    its first NAV item planned at or after `t_start`, then `new`'s from its first NAV item on,
+    renumbered from there (`cut`, the index of `new`'s first NAV item).
+
+    An autopilot given a mission in AUTO carries on from its current item number (ArduPlane
+    writes the items as they arrive): with the flown prefix unchanged, a vehicle still flying to
+    an item before `cut` keeps flying the same points and goes on into the new part by itself;
+    one flying to `cut` (the old waypoint after the hand-over node) now has the new first point
+    there."""
+    ahead = [w for w in old.planned if old_t0 + w.t >= t_start - 1e-6]
+    if not ahead:
+        raise ValueError("the old mission has no waypoint at or after the hand-over")
+    cut = ahead[0].seq
+    first = next(w.seq for w in new.planned if w.node is not None)
+    items = list(old.items[:cut]) + [it.with_seq(cut + k) for k, it in enumerate(new.items[first:])]
+    planned = ([replace(w, t=old_t0 + w.t - t_start, node=None) for w in old.planned if w.seq < cut]
+               + [replace(w, seq=w.seq - first + cut) for w in new.planned if w.seq >= first])
+    return replace(new, items=items, planned=planned), cut
+
+
+class _States:
+    """The `states(wind)` view `rendezvous.workflows.replan.decide` asks for."""
+
+    def __init__(self, telemetry: dict[int, Any], boot0: dict[int, float], home: Any) -> None:
+        self.telemetry, self.boot0, self.home = telemetry, boot0, home
+
+    def states(self, wind: tuple[float, float]) -> tuple[float, dict[int, np.ndarray]]:
+        return live_states(self.telemetry, self.boot0, self.home, wind)
+
+
+class LiveReplanner:
+    """See the module docstring."""
+
+    def __init__(self, plan: Plan, missions: dict[int, Any], mission_options: dict[int, Any],
+                 vehicles: dict[int, Any], sessions: dict[int, Any], telemetry: dict[int, Any],
+                 links: dict[str, Any], boot0: dict[int, float], home: Any, rate: float,
+                 supervisor: Any = None, options: LiveReplanOptions | None = None,
+                 quiet: bool = True) -> None:
+        from rendezvous.mav.gcs.wind import FleetWindEstimator, WindOptions
+        from rendezvous.planner.replan import ReplanOptions
+        from rendezvous.workflows.replan import ReplanLoopOptions
+
+        self.o = options or LiveReplanOptions()
+        self.loop = self.o.loop or ReplanLoopOptions()
+        self.latency = self.o.wall_budget * rate + self.o.margin
+        base = self.o.replan_options or ReplanOptions(speed_headroom=LIVE_HEADROOM,
+                                                      speed_headroom_ramp=LIVE_RAMP)
+        self.ropts = replace(base, latency=self.latency)
+        self.plan = plan  # the plan flown (the whole flight)
+        self.first = plan
+        self.missions = dict(missions)
+        self.offsets = {u: 0.0 for u in missions}  # UAV id -> the time of its mission's time 0
+        self.mission_options = mission_options
+        self.vehicles, self.sessions, self.telemetry, self.links = vehicles, sessions, telemetry, links
+        self.boot0, self.home, self.rate = boot0, home, rate
+        self.supervisor = supervisor
+        self.quiet = quiet
+        self.records: list[dict[str, Any]] = []
+        self.estimates: list[tuple[float, float, float, float]] = []
+        self.segments: list[tuple[float, Plan]] = [(0.0, plan)]
+        self.switched_at: dict[int, float] = {}  # UAV id -> vehicle time of its last switch
+        self.partial_flown = False
+        self.last_reports: list[Any] = []  # the upload reports of the last hand-over
+        self._lock = threading.Lock()
+        self.estimator = FleetWindEstimator(WindOptions(window=self.loop.wind_window,
+                                                        wind_message_sigma=self.o.wind_message_sigma))
+        self._view = _States(telemetry, boot0, home)
+        self._next_check = self.loop.check_every
+        self._last_replan = -math.inf
+        self._worker: threading.Thread | None = None
+        self._job: _Job | None = None
+        self._taps = []
+        for u, s in sessions.items():
+            tap = self._tap(u)
+            s.channel.taps.append(tap)
+            self._taps.append((s.channel, tap))
+
+    def _tap(self, uav: int) -> Any:
+        def observe(msg: Any) -> None:
+            with self._lock:
+                self.estimator.observe(uav, msg)
+        return observe
+
+    def close(self) -> None:
+        """Stop observing; wait for a hand-over in progress (it must not be cut half way)."""
+        if self._worker is not None:
+            self._worker.join(timeout=60.0)
+            self._finish()
+        for ch, tap in self._taps:
+            if tap in ch.taps:
+                ch.taps.remove(tap)
+
+    def _say(self, text: str) -> None:
+        if not self.quiet:
+            import sys
+
+            print(text, file=sys.stderr, flush=True)
+
+    def t_now(self, now: float) -> float:
+        """The fleet's time since the common start (the slowest vehicle clock) at our `now`."""
+        return min(tel.vehicle_time(now, self.rate) - self.boot0[u] for u, tel in self.telemetry.items())
+
+    # -- the loop ----------------------------------------------------------------------------------
+    def step(self, now: float | None = None) -> None:
+        from rendezvous.workflows.replan import decide, settled
+
+        now = time.monotonic() if now is None else now
+        if self._worker is not None:
+            if self._worker.is_alive():
+                return
+            self._finish()
+        t = self.t_now(now)
+        if not t >= self._next_check:
+            return
+        self._next_check = t + self.loop.check_every
+        with self._lock:
+            est = self.estimator.estimate()
+        if est is None:
+            return
+        self.estimates.append((t, est.north, est.east, est.sigma))
+        if not self.loop.enabled or len(self.records) >= self.loop.max_replans or not settled(self.loop,
+                                                                                             self.estimates):
+            return
+        trigger = decide(self.loop, t, self._last_replan, est, self.plan, self._view, self.partial_flown)
+        if trigger is None:
+            return
+        self._last_replan = t
+        job = _Job(record={"t_s": t, "trigger": trigger, "wind_estimate": est.to_json(),
+                           "vehicles_updated": [], "vehicles_refused": []})
+        self.records.append(job.record)
+        self._job = job
+        self._worker = threading.Thread(target=self._work, args=(job, est.vector), name="live replan",
+                                        daemon=True)
+        self._worker.start()
+
+    def _finish(self) -> None:
+        job, self._job, self._worker = self._job, None, None
+        if job is None or job.plan is None:
+            return
+        r = job.result
+        self.plan = job.plan
+        self.partial_flown = bool(r.partial)
+        from rendezvous.workflows.replan import _shifted, mixed_plan
+
+        self.segments.append((r.t_start, mixed_plan(_shifted(job.plan, r.t_start, r.sub), r.sub,
+                                                    job.refused + job.reverted)))
+        for u in job.taken:
+            self.missions[u] = job.missions[u]
+            self.offsets[u] = r.t_start
+        if self.supervisor is not None:
+            from rendezvous.workflows.replan import _planned_track
+
+            self.supervisor.follow(self.plan, _planned_track(self.segments, 0.1))
+
+    # -- the worker --------------------------------------------------------------------------------
+    def _work(self, job: _Job, wind: tuple[float, float]) -> None:
+        rec = job.record
+        try:
+            self._replan_and_hand_over(job, wind)
+        except Exception as exc:  # noqa: BLE001 - recorded; the fleet keeps flying what it has
+            rec["error"] = f"{type(exc).__name__}: {exc}"
+            job.plan = None
+
+    def _replan_and_hand_over(self, job: _Job, wind: tuple[float, float]) -> None:
+        from rendezvous.mav.missions.build import timed_mission
+        from rendezvous.planner.replan import replan
+        from rendezvous.workflows.replan import _changed, mixed_plan, node_separation, predict_miss
+
+        rec = job.record
+        t_meas, states = live_states(self.telemetry, self.boot0, self.home, wind)
+        rec["measured_at_s"] = t_meas
+        rec["measured_states"] = {str(u): [round(float(v), 4) for v in x] for u, x in states.items()}
+        if self.supervisor is not None:  # it holds the plan's schedule until the hand-over
+            t_h, predicted = supervised_states(self.plan, t_meas, states, wind, self.latency)
+            r = replan(self.plan, t_h, predicted, wind, replace(self.ropts, latency=0.0))
+        else:
+            r = replan(self.plan, t_meas, states, wind, self.ropts)
+        job.result = r
+        rec.update(r.summary())
+        rec["latency_s"] = self.latency
+        self._say(f"t = {rec['t_s']:.1f} s: replan ({rec['trigger']}): {r.status}, "
+                  f"{r.solve_time:.2f} s wall, {r.cpu_time:.2f} s CPU")
+        accept = r.usable
+        if r.partial:
+            form_now, _ = predict_miss(self.plan, t_meas, states)
+            accept = r.formation_error < self.loop.partial_gain * form_now
+            rec.update(predicted_formation_m=form_now, partial_taken=accept)
+        if not accept:
+            return
+        changed = _changed(self.plan, r.plan, r.k_start)
+        rec["vehicles_changed"] = changed
+        if not changed:
+            return
+        cuts = {}
+        for u in changed:
+            job.missions[u], cuts[u] = spliced(self.missions[u], self.offsets[u],
+                                               timed_mission(r.sub, u, self.mission_options[u]), r.t_start)
+        left = r.t_start - self.t_now(time.monotonic())
+        rec["hand_over_lead_s"] = left
+        t_h = time.perf_counter()
+        errors = self._hand_over({u: (job.missions[u], r.t_start, cuts[u]) for u in changed})
+        rec["handover_wall_s"] = time.perf_counter() - t_h
+        rec["switched_to"] = {str(r.uav): r.extra.get("switched_to") for r in self.last_reports}
+        rec["handover_errors"] = {str(u): e for u, e in errors.items() if e}
+        job.refused = [u for u in changed if errors[u]]
+        job.taken = [u for u in changed if not errors[u]]
+        if job.refused:
+            back = self._hand_over({u: (self.missions[u], self.offsets[u], None) for u in job.refused})
+            if any(back.values()):
+                rec["restore_errors"] = {str(u): e for u, e in back.items() if e}
+        mixed = mixed_plan(self.plan, r.plan, job.refused)
+        sep = node_separation(mixed, r.k_start)
+        rec.update(vehicles_refused=job.refused, mixed_separation_m=sep)
+        if job.refused and sep < self.plan.scenario.separation:
+            back = self._hand_over({u: (self.missions[u], self.offsets[u], None) for u in job.taken})
+            if any(back.values()):
+                rec.setdefault("restore_errors", {}).update({str(u): e for u, e in back.items() if e})
+            job.reverted, job.taken = job.taken, []
+            rec.update(vehicles_updated=[], vehicles_reverted=job.reverted)
+            return
+        rec["vehicles_updated"] = job.taken
+        job.plan = mixed
+
+    def _hand_over(self, missions: dict[int, tuple[Any, float, int | None]]) -> dict[int, str]:
+        """Upload each UAV's (mission, its time 0, cut) on the run's links, verified. A vehicle
+        whose current item is before `cut` (a `spliced` mission) flies on into the new part by
+        itself; any other (or with cut None) is switched to its first NAV node still `margin` s
+        ahead. UAV id -> "" or what went wrong."""
+        from rendezvous.mav.gcs.upload import Missions, UploadJob, upload_all
+
+        def item_ahead(u: int, mission: Any, t0: float, cut: int | None) -> Any:
+            def pick() -> int | None:
+                t = self.telemetry[u].vehicle_time(time.monotonic(), self.rate) - self.boot0[u]
+                self.switched_at[u] = t
+                current = getattr(self.sessions[u].channel.latest.get("MISSION_CURRENT"), "seq", None)
+                if cut is not None and current is not None and current < cut:
+                    return None
+                ahead = [w for w in mission.planned if w.node is not None and t0 + w.t >= t + self.o.margin]
+                return (ahead[0] if ahead else mission.planned[-1]).seq
+            return pick
+
+        jobs = [UploadJob(self.vehicles[u], lambda _ap, items=m.items: Missions(list(items)),
+                          switch_to=item_ahead(u, m, t0, cut))
+                for u, (m, t0, cut) in missions.items()]
+        reports = upload_all(jobs, attempts=2, links=self.links)
+        self.last_reports = reports
+        return {r.uav: "" if r.ok else f"{r.stage}: {r.error}" for r in reports}
+
+    # -- what it did -------------------------------------------------------------------------------
+    def wind_estimates(self) -> list[dict[str, float]]:
+        return [{"t_s": t, "north_mps": n, "east_mps": e, "sigma_mps": s} for t, n, e, s in self.estimates]
