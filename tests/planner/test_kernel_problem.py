@@ -41,3 +41,22 @@ def test_terminal_targets_hold_each_course_at_its_turns_and_each_point_at_its_al
 def test_one_uav_has_no_pairs(configs):
     p = problem_data(load_scenario(configs / "paper-v.toml").first(1), (0,))
     assert p.pairs.shape == (0, 2) and p.pair_need.shape == (0,)
+
+
+def test_a_uav_starting_outside_the_headroom_band_gets_a_band_of_its_own_that_closes_in(configs):
+    from dataclasses import replace
+
+    s = load_scenario(configs / "paper-v-arduplane.toml").first(2)  # 20..33 m/s, headroom 5
+    fast = replace(s.uavs[0], speed=31.0)  # 3 m/s above the band's 28, inside the limits
+    lim = replace(s.limits, speed_headroom_ramp=0.25)
+    s2 = s.with_changes(uavs=(fast, s.uavs[1]), limits=lim)
+    lo, hi = lim.planning_speed_band(np.array([31.0, 26.0, 36.0]), np.array([0.0, 4.0, 12.0, 40.0]))
+    np.testing.assert_allclose(hi[0], [31.0, 30.0, 28.0, 28.0])  # closing in at 0.25 m/s^2
+    np.testing.assert_allclose(hi[1], 28.0) and np.testing.assert_allclose(lo[:2], 25.0)
+    np.testing.assert_allclose(hi[2], [33.0, 33.0, 33.0, 28.0])  # never above the limits
+    p = problem_data(s2, (0, 1))
+    assert p.state_hi.shape == (2, s.intervals, 6)
+    np.testing.assert_allclose(p.state_hi[..., 3], lim.planning_speed_band(p.s0[:, 3], p.t[1:])[1])
+    assert p.state_hi[1, 0, 3] == 28.0 and p.state_hi[0, 0, 3] > 28.0
+    np.testing.assert_allclose(p.state_lo[..., 2], s.limits.altitude[0])  # the others unchanged
+    assert problem_data(s, (0, 1)).state_hi.shape == (6,)  # no ramp: one band for all

@@ -132,3 +132,18 @@ def test_blend_ends_meets_both_ends():
     B = blend_ends(S, start, end, 3, 4)
     assert np.allclose(B[:, 0], start) and np.allclose(B[:, -1, 2:], end)
     assert np.allclose(B[:, 4:6], 0.0)  # untouched in the middle
+
+
+def test_with_a_ramp_one_fast_uav_does_not_shrink_the_others_headroom():
+    from rendezvous.planner.replan import remaining_scenario
+
+    s = load_scenario(config_path("paper-v-arduplane.toml")).first(2)  # 20..33 m/s
+    states = {u.id: u.state.copy() for u in s.uavs}
+    states[1][3] = 31.0  # outside the 23..30 m/s band, 2 m/s below the limit
+    shrunk = remaining_scenario(s, 20.0, 40, states, (5.0, 0.0), headroom=3.0)
+    assert shrunk.limits.speed_headroom == pytest.approx(1.0)  # 33 - 31 - 1: for every UAV
+    kept = remaining_scenario(s, 20.0, 40, states, (5.0, 0.0), headroom=3.0, ramp=0.25)
+    assert kept.limits.speed_headroom == 3.0 and kept.limits.speed_headroom_ramp == 0.25
+    states[1][3] = 32.5  # within 1 m/s of the limit: it shrinks even so
+    assert remaining_scenario(s, 20.0, 40, states, (5.0, 0.0), headroom=3.0,
+                              ramp=0.25).limits.speed_headroom == 0.0

@@ -179,3 +179,18 @@ def test_unreadable_files(tmp_path, run_cli):
     assert code == 2 and "UTF-8" in err
     code, _, err = run_cli("assign", tmp_path, "--out", tmp_path)
     assert code == 2 and "cannot read" in err
+
+
+def test_the_headroom_ramp_is_read_written_and_checked(configs, tmp_path):
+    text = (configs / "paper-v-arduplane.toml").read_text()
+    assert "speed_headroom_ramp" not in text
+    s = load_scenario(configs / "paper-v-arduplane.toml")
+    assert s.limits.speed_headroom_ramp == 0.0 and "speed_headroom_ramp" not in s.to_dict()["limits"]
+    path = tmp_path / "ramp.toml"
+    path.write_text(text.replace("speed_headroom = 5.0", "speed_headroom = 5.0\nspeed_headroom_ramp = 0.25"))
+    r = load_scenario(path)
+    assert r.limits.speed_headroom_ramp == 0.25
+    assert scenario_from_dict(r.to_dict(), "<round trip>") == r
+    path.write_text(text.replace("speed_headroom = 5.0", "speed_headroom = 5.0\nspeed_headroom_ramp = -1"))
+    with pytest.raises(ScenarioError, match="speed_headroom_ramp"):
+        load_scenario(path)
