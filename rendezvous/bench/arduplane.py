@@ -1,5 +1,6 @@
 """`rendezvous bench arduplane`: ArduPlane SITL aircraft flying the paper V through `fly --live`,
-with and without the time-on-target supervisor, calm and in a wind the planner does not know.
+with and without the time-on-target supervisor (and with `--replan` also with in-flight
+replanning), calm and in a wind the planner does not know.
 
 For every case (wind, supervisor off/on) a fresh fleet (`rendezvous.sim.arduplane_fleet`) is
 started and held at the starts, then `rendezvous.workflows.live.fly_live` plans, uploads, starts
@@ -32,14 +33,14 @@ def _cpu(pid: int) -> float:
 
 
 def run_case(scenario: Any, binary: Path, wind: tuple[float, float], supervisor: bool, speed: float,
-             lead: float, out: Path) -> dict[str, Any]:
+             lead: float, out: Path, replan: bool = False) -> dict[str, Any]:
     from rendezvous.mav.gcs.vehicles import Vehicle
     from rendezvous.mav.links import parse_link
     from rendezvous.sim.arduplane_fleet import ArduPlaneFleet, ArduPlaneFleetOptions
     from rendezvous.workflows.fly import FlyError
     from rendezvous.workflows.live import LiveOptions, fly_live
 
-    case = {"uavs": scenario.n, "wind_mps": list(wind), "supervisor": supervisor}
+    case = {"uavs": scenario.n, "wind_mps": list(wind), "supervisor": supervisor, "replanning": replan}
     t0 = time.monotonic()
     with ArduPlaneFleet(scenario, ArduPlaneFleetOptions(binary=binary, speedup=speed, wind=wind)) as fleet:
         fleet.start()
@@ -50,7 +51,7 @@ def run_case(scenario: Any, binary: Path, wind: tuple[float, float], supervisor:
                     for u, c, s in fleet.connections]
         t1, c1 = time.monotonic(), time.process_time()
         try:
-            options = LiveOptions(lead=lead, supervisor=supervisor, quiet=True)
+            options = LiveOptions(lead=lead, supervisor=supervisor, quiet=True, replan=replan)
             result = fly_live(scenario, vehicles, out, options=options)
         except FlyError as exc:
             return {**case, "error": str(exc)}
@@ -63,11 +64,13 @@ def run_case(scenario: Any, binary: Path, wind: tuple[float, float], supervisor:
             "formation_error_max_m": r["formation_error_m"]["max"],
             "min_separation_m": r["min_separation_m"]["value"], "pass": r["pass"],
             "arrival_delay_s": {u: v["arrival_delay_s"] for u, v in r["uavs"].items()},
-            "wall_time_s": r["wall_time_s"]}
+            "wall_time_s": r["wall_time_s"],
+            "replans": [{"t_s": p["t_s"], "status": p["status"], "cpu_time_s": p.get("cpu_time_s"),
+                         "vehicles_updated": p["vehicles_updated"]} for p in r.get("replans", [])]}
 
 
 def run(scenario_path: Path | None, binary: Path | None, uavs: int | None,
-        winds: list[list[float]] | None, speed: float, lead: float, out: Path) -> int:
+        winds: list[list[float]] | None, speed: float, lead: float, out: Path, replan: bool = False) -> int:
     from rendezvous.planner.scenario import load_scenario
     from rendezvous.sim.arduplane import find_arduplane, why_no_arduplane
 
@@ -79,18 +82,22 @@ def run(scenario_path: Path | None, binary: Path | None, uavs: int | None,
         scenario = scenario.first(uavs)
     rows = []
     for wind in winds or [[0.0, 0.0], [5.0, 0.0]]:
-        for sup in (False, True):
-            name = f"n{scenario.n}-wind{wind[0]:g}_{wind[1]:g}-{'on' if sup else 'off'}"
-            row = run_case(scenario, found, (float(wind[0]), float(wind[1])), sup, speed, lead, out / name)
+        for sup, rep in ((False, False), (True, False), *(((True, True),) if replan else ())):
+            mode = "on+replan" if rep else ("on" if sup else "off")
+            name = f"n{scenario.n}-wind{wind[0]:g}_{wind[1]:g}-{mode}"
+            row = run_case(scenario, found, (float(wind[0]), float(wind[1])), sup, speed, lead, out / name,
+                           rep)
             rows.append(row)
             if "error" in row:
                 print(f"{name}: {row['error']}")
             else:
+                used = sum(bool(p["vehicles_updated"]) for p in row["replans"])
                 print(f"{name}: spread {row['arrival_spread_s']:.2f} s, formation "
                       f"{row['formation_error_max_m']:.1f} m, separation "
                       f"{row['min_separation_m']:.1f} m; live run {row['live_wall_s']:.0f} s wall, "
                       f"{row['ground_cpu_s']:.0f} s CPU ground station, {row['arduplane_cpu_s']:.0f} s CPU "
-                      "ArduPlanes", flush=True)
+                      "ArduPlanes" + (f"; replans used {used} of {len(row['replans'])}" if rep else ""),
+                      flush=True)
     write_json(out / "bench_arduplane.json",
                {"scenario": scenario.name, "speedup": speed, "lead_s": lead, "cases": rows})
     print(f"wrote {out / 'bench_arduplane.json'}")

@@ -87,6 +87,9 @@ def register(sub: Any, bench: Any) -> None:
                    help="ArduPlane speed-up (default 4)")
     a.add_argument("--lead", type=nonnegative, default=150.0, metavar="S",
                    help="seconds of vehicle time from reading the states to the start (default 150)")
+    a.add_argument("--replan", action="store_true",
+                   help="also fly each wind with the supervisor and in-flight replanning "
+                        "(fly --live --replan)")
     a.add_argument("--out", type=Path, default=Path("out/bench-arduplane"), metavar="DIR")
     a.set_defaults(func=cmd_bench_arduplane)
 
@@ -191,7 +194,8 @@ def gcs_output(text: str) -> tuple[str, int]:
 def cmd_bench_arduplane(args: argparse.Namespace) -> int:
     from rendezvous.bench.arduplane import run
 
-    return run(args.scenario, args.arduplane, args.uavs, args.wind, args.speed, args.lead, args.out)
+    return run(args.scenario, args.arduplane, args.uavs, args.wind, args.speed, args.lead, args.out,
+               args.replan)
 
 
 def cmd_bench_sitl(args: argparse.Namespace) -> int:
