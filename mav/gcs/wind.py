@@ -19,9 +19,12 @@ uncertainty is the residual scatter over the square root of the number of indepe
 inverse-variance mean of the vehicles' estimates; its uncertainty grows by the vehicles'
 disagreement when they disagree more than their own uncertainties say (a Birge ratio), so a wind
 that is not uniform shows as an uncertain estimate. A step of the air (the last
-last `change_recent` seconds of the vehicles' samples apart from the rest of their windows by the
-same vector, larger than `change_jump`) drops the samples before it, so the estimate follows
-within seconds, not a window.
+`change_recent` seconds of the vehicles' samples apart from the rest of their windows by the
+same vector, larger than `change_jump`) drops each vehicle's samples from before the step (where
+its samples first move past half the jump), so the estimate follows within seconds, not a
+window; the WIND messages (an autopilot's own, filtered estimate, which lags a step) are left
+out for `wind_message_lag` seconds after it. The estimate says when the last step was
+(`changed_at`): from then on it is made of samples of the new air only.
 Pure bookkeeping on pymavlink messages: it opens nothing and can be fed from any link.
 """
 
@@ -38,11 +41,15 @@ import numpy as np
 @dataclass(frozen=True)
 class WindOptions:
     window: float = 6.0  # s of samples per vehicle
-    min_samples: int = 4
+    min_samples: int = 4  # per vehicle, on either side of a step to detect it
+    fit_samples: int = 2  # per vehicle, for its fit
     decorrelation: float = 1.0  # s between independent samples
     sigma_floor: float = 0.1  # m/s
     scale_span: float = math.radians(60.0)  # heading spread that lets the airspeed scale be fitted
     wind_message_sigma: float = 0.5  # m/s, trust in a WIND message
+    # s after a detected step of the air during which WIND messages are left out (an autopilot's
+    # own estimate is filtered: it lags a step by a few of its time constants)
+    wind_message_lag: float = 10.0
     max_pairing: float = 0.6  # s between a position report and the heading / airspeed it uses
     # a change of the air: when the samples of the last `change_recent` seconds differ from the
     # rest of the window by more than `change_jump` (m/s), the older ones are dropped (0: never)
@@ -63,6 +70,9 @@ class WindEstimate:
     t: float  # s: latest sample time (vehicle clock)
     per_vehicle: dict[int, tuple[float, float]] = field(default_factory=dict)
     airspeed_scale: dict[int, float] = field(default_factory=dict)
+    # s (vehicle clock): the last step of the air detected, whose samples from before it the
+    # estimate no longer uses (None: none detected)
+    changed_at: float | None = None
 
     @property
     def vector(self) -> tuple[float, float]:
@@ -86,7 +96,7 @@ class WindEstimate:
         return {"north_mps": self.north, "east_mps": self.east, "sigma_north_mps": self.sigma_north,
                 "sigma_east_mps": self.sigma_east, "speed_mps": self.speed,
                 "from_deg": self.from_direction, "vehicles": self.vehicles, "samples": self.samples,
-                "t_s": self.t}
+                "t_s": self.t, "changed_at_s": self.changed_at}
 
 
 @dataclass
@@ -108,6 +118,7 @@ class _VehicleWind:
         self.hud: tuple[float, float, float] | None = None  # (t, airspeed, heading rad)
         self.last_t = 0.0
         self.wind_msg: deque[tuple[float, float, float]] = deque()  # (t, north, east)
+        self.wind_msg_from = -math.inf  # s: WIND messages before this are left out
 
     def observe(self, msg: Any, t_wall: float | None) -> None:
         kind = msg.get_type()
@@ -117,6 +128,8 @@ class _VehicleWind:
             t = self.last_t if t_wall is None else t_wall
             self.hud = (t, float(msg.airspeed), math.radians(float(msg.heading)))
         elif kind == "WIND":
+            if self.last_t < self.wind_msg_from:
+                return
             frm = math.radians(float(msg.direction))
             speed = float(msg.speed)
             self.wind_msg.append((self.last_t, -speed * math.cos(frm), -speed * math.sin(frm)))
@@ -138,9 +151,10 @@ class _VehicleWind:
             self.samples.append(_Sample(t, vn, ve, vah, psi))
         self._trim()
 
-    def recent_jump(self) -> np.ndarray | None:
+    def recent_jump(self) -> tuple[np.ndarray, np.ndarray, float] | None:
         """How far the wind of the last `change_recent` seconds is from the air the older samples
-        of the window were fitted to (2,), or None (too few samples either side)."""
+        of the window were fitted to (2,), with that older fit (wind (2,), airspeed scale), or
+        None (too few samples either side)."""
         o = self.o
         cut = self.last_t - o.change_recent
         old = [q for q in self.samples if q.t < cut]
@@ -148,13 +162,23 @@ class _VehicleWind:
         if len(old) < o.min_samples or len(new) < o.min_samples:
             return None
         w_old, scale = _least_squares(old, o.scale_span)[:2]
-        recent = np.mean([(q.vn - scale * q.va * math.cos(q.psi),
-                           q.ve - scale * q.va * math.sin(q.psi)) for q in new], axis=0)
-        return recent - w_old
+        recent = np.mean([_wind_of(q, scale) for q in new], axis=0)
+        return recent - w_old, w_old, scale
+
+    def change_time(self, w_old: np.ndarray, scale: float, jump: np.ndarray) -> float | None:
+        """When this vehicle's samples moved by `jump` from `w_old`: the first of two samples in a
+        row past half of it (along it), or None (none such)."""
+        unit = jump / float(np.linalg.norm(jump) ** 2)
+        past = [float((_wind_of(q, scale) - w_old) @ unit) > 0.5 for q in self.samples]
+        ts = [q.t for q in self.samples]
+        return next((ts[k] for k in range(len(ts) - 1) if past[k] and past[k + 1]), None)
 
     def forget_before(self, t: float) -> None:
+        """Drop the samples before `t` (a step of the air), and the WIND messages until
+        `wind_message_lag` after it."""
         self.samples = deque(q for q in self.samples if q.t >= t)
-        self.wind_msg = deque(m for m in self.wind_msg if m[0] >= t)
+        self.wind_msg_from = t + self.o.wind_message_lag
+        self.wind_msg = deque(m for m in self.wind_msg if m[0] >= self.wind_msg_from)
 
     def _trim(self) -> None:
         cut = self.last_t - self.o.window
@@ -169,7 +193,7 @@ class _VehicleWind:
         est: list[tuple[np.ndarray, np.ndarray]] = []
         scale = 1.0
         n = len(self.samples)
-        if n >= o.min_samples:
+        if n >= o.fit_samples:
             w, scale, resid, dof = _least_squares(list(self.samples), o.scale_span)
             s2 = float(resid @ resid) / dof
             independent = max(1.0, (self.samples[-1].t - self.samples[0].t) / o.decorrelation)
@@ -184,6 +208,11 @@ class _VehicleWind:
         cov = np.linalg.inv(info)
         w = cov @ sum(np.linalg.inv(c) @ m for m, c in est)
         return w, cov, scale, n
+
+
+def _wind_of(q: _Sample, scale: float) -> np.ndarray:
+    """One sample's wind (north, east) with the airspeed times `scale`."""
+    return np.array([q.vn - scale * q.va * math.cos(q.psi), q.ve - scale * q.va * math.sin(q.psi)])
 
 
 def _least_squares(samples: list[_Sample], scale_span: float
@@ -213,6 +242,7 @@ class FleetWindEstimator:
     def __init__(self, options: WindOptions | None = None) -> None:
         self.options = options or WindOptions()
         self._vehicles: dict[int, _VehicleWind] = {}
+        self.changed_at: float | None = None  # s (vehicle clock): the last step of the air seen
 
     def observe(self, uav: int, msg: Any, t_wall: float | None = None) -> None:
         """One pymavlink message from vehicle `uav` (others than the four used are ignored)."""
@@ -226,25 +256,35 @@ class FleetWindEstimator:
     def reset(self) -> None:
         """Forget every sample (after a known change of the air, or between flights)."""
         self._vehicles.clear()
+        self.changed_at = None
 
     def _detect_change(self) -> bool:
         """A step of the air: at least two vehicles, and two thirds of those that can tell, see
         the same jump (within half of it) of more than `change_jump` in their last
-        `change_recent` seconds; then every vehicle forgets the samples before them. A wrong
-        airspeed scale shows as jumps that differ with each vehicle's heading, and a single
-        vehicle's jump as that vehicle's own air."""
+        `change_recent` seconds; then every vehicle forgets its samples from before the step
+        (before the first two samples in a row past half the fleet's jump; the vehicles that
+        cannot tell, before the median of those times). A wrong airspeed scale shows as jumps
+        that differ with each vehicle's heading, and a single vehicle's jump as that vehicle's
+        own air."""
         o = self.options
         if o.change_jump <= 0.0:
             return False
         jumps = {u: j for u, v in self._vehicles.items() if (j := v.recent_jump()) is not None}
-        big = [j for j in jumps.values() if float(np.linalg.norm(j)) > o.change_jump]
+        big = [j[0] for j in jumps.values() if float(np.linalg.norm(j[0])) > o.change_jump]
         if len(big) < 2 or 3 * len(big) < 2 * len(jumps):
             return False
         mid = np.median(np.array(big), axis=0)
         if any(float(np.linalg.norm(j - mid)) > 0.5 * float(np.linalg.norm(mid)) for j in big):
             return False
-        for v in self._vehicles.values():
-            v.forget_before(v.last_t - o.change_recent)
+        since = {u: self._vehicles[u].change_time(w_old, scale, mid)
+                 for u, (_, w_old, scale) in jumps.items()}
+        known = [t for t in since.values() if t is not None]
+        default = (float(np.median(known)) if known
+                   else max(v.last_t for v in self._vehicles.values()) - o.change_recent)
+        for u, v in self._vehicles.items():
+            t = since.get(u)
+            v.forget_before(default if t is None else t)
+        self.changed_at = default
         return True
 
     def estimate(self) -> WindEstimate | None:
@@ -268,4 +308,5 @@ class FleetWindEstimator:
                             sigma_east=math.sqrt(cov[1, 1]), vehicles=len(fits),
                             samples=sum(f[3] for f in fits.values()), t=t,
                             per_vehicle={u: (float(f[0][0]), float(f[0][1])) for u, f in fits.items()},
-                            airspeed_scale={u: f[2] for u, f in fits.items()})
+                            airspeed_scale={u: f[2] for u, f in fits.items()},
+                            changed_at=self.changed_at)

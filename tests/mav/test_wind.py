@@ -4,6 +4,7 @@ estimator's arithmetic on hand-made messages (airspeed scale, WIND message, disa
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import numpy as np
 import pytest
@@ -139,3 +140,70 @@ def test_one_vehicle_s_own_air_is_not_a_step_of_the_fleet_s():
         est.estimate()
     # no vehicle forgot its window: each still holds 6 s of samples
     assert all(len(v.samples) >= 23 for v in est._vehicles.values())
+
+
+def _wind_message(wind):
+    speed = float(np.hypot(wind[0], wind[1]))
+    frm = math.degrees(math.atan2(-wind[1], -wind[0])) if speed > 1e-6 else 0.0
+    return mavlink_module().MAVLink_wind_message(frm, speed, 0.0)
+
+
+def test_a_step_is_seen_within_two_seconds_and_the_autopilots_lagging_wind_left_out():
+    """Estimated once a second, as the loop does; each vehicle also sends its autopilot's own
+    wind (WIND, 1 Hz), a first-order lag of 3 s that is still far from the new air."""
+    est = FleetWindEstimator()
+    headings = {1: 0.2, 2: 1.9, 3: -2.5}
+    lagged = {u: np.zeros(2) for u in headings}
+    seen = []
+    for k in range(4 * 18 + 1):  # 18 s at 4 Hz: calm, then 5 m/s from the south at t = 15 s
+        t = 0.25 * k
+        wind = np.array([5.0, 0.0]) if t >= 15.0 else np.zeros(2)
+        for uav, psi in headings.items():
+            _fly(est, uav, t, psi + 0.02 * t, wind)
+            lagged[uav] += 0.25 / 3.25 * (wind - lagged[uav])
+            if k % 4 == 0:
+                est.observe(uav, _wind_message(lagged[uav]))
+        if k % 4 == 0:
+            seen.append((t, est.estimate()))
+    before = [e for t, e in seen if t < 15.0]
+    assert all(e.changed_at is None for e in before)
+    at = dict(seen)
+    e = at[17.0]  # two seconds after the step
+    assert e.changed_at is not None and 15.0 <= e.changed_at < 15.5
+    assert (e.north, e.east) == pytest.approx((5.0, 0.0), abs=0.3)
+    assert all(v.wind_msg == deque() for v in est._vehicles.values())
+
+
+def test_a_sitl_fleet_turning_in_a_steady_wind_sees_no_step_until_the_air_steps(configs):
+    """Seven J3Cubs on their own turning paths (sideslip in the turns) in a steady wind, the
+    estimate made once a second as the loop does: no step for 25 s and the estimate on the wind;
+    then the air steps by 5 m/s and the step is seen within two seconds."""
+    s = load_scenario(configs / "paper-v-j3cub.toml")
+    missions = build_missions(synthetic_plan(s, seed=5))
+    wind, stepped = (0.0, 5.0), (5.0, 5.0)
+    est = FleetWindEstimator()
+    estimates = {}
+    with Fleet(s, FleetOptions(base_port=0, speed=None, wind=wind, rates=RATES)) as fleet:
+        for v in fleet.vehicles:
+            v.on_mission_changed(0, missions[v.uav_id].items, 0.0)
+            assert v.on_mission_start(0, 0, 0.0) == 0
+        with TelemetryTap([(u, c) for u, c, _ in fleet.connections]) as tap:
+            t_next, in_step = 1.0, False
+            while fleet.t < 30.0:
+                fleet.step()
+                if fleet.t >= 25.0 - 1e-9 and not in_step:
+                    for v in fleet.vehicles:
+                        v.aircraft.set_wind(stepped)
+                    in_step = True
+                tap.poll(est.observe)
+                if fleet.t >= t_next - 1e-9:
+                    estimates[round(t_next)] = est.estimate()
+                    t_next += 1.0
+    steady = [e for t, e in estimates.items() if 10 <= t <= 25]
+    assert len(steady) == 16 and all(e.changed_at is None for e in steady)
+    assert all(math.hypot(e.north - wind[0], e.east - wind[1]) < 0.5 for e in steady)
+    e = estimates[27]
+    assert e.changed_at is not None and 25.0 <= e.changed_at < 26.0
+    for t in (27, 28, 29, 30):
+        e = estimates[t]
+        assert math.hypot(e.north - stepped[0], e.east - stepped[1]) < 0.5, (t, e.vector)
