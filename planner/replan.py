@@ -24,7 +24,9 @@ known, to the same rendezvous time, warm-started from the plan being flown.
    re-integrated (consistent by construction); a dip between nodes raises the margins there
    (one repair round). A step that converges gets the fine check and repair rounds of a fresh
    plan. No consistent plan in sight after `give_up` steps: the replan stops (the loop tries
-   again later). A consistent plan that is safe but short of the formation is "partial";
+   again later). The last step is re-integrated too: flyable, it is the plan ("flyable", even
+   when its node defect was too large to check it earlier); consistent and safe but short of
+   the formation, it is "partial";
 6. only when asked (`allow_reassignment`) is the assignment reconsidered after a failure: the
    wind-aware (trochoidal) costs from the predicted states (`rendezvous.planner.trochoid`) pick
    the best assignment and, if it differs, the low level plans it from a Dubins guess.
@@ -423,7 +425,13 @@ def _solve(sub: Scenario, points: tuple[int, ...], nominal: Nominal, turns: np.n
                     f"separation {v.get('separation', 0.0):.2f} m, obstacle "
                     f"{v.get('obstacle', 0.0):.2f} m, energy {v.get('energy', 0.0):.3f}, "
                     f"re-integrated formation {check.formation_error:.2f} m")
-    if safe(check, sub, o):  # consistent and safe: flown if it beats the plan being flown
+    if flyable(check, sub, o):  # the last step's node defect was above check_defect, not its
+        # re-integrated trajectories: they are the plan, as for a flyable step
+        messages.append(f"flyable after {iterations} steps: re-integrated, formation "
+                        f"{check.formation_error:.2f} m")
+        status = "flyable"
+        nom = Nominal(reintegrated(check, nom.states.shape[1]), nom.controls, nom.formation)
+    elif safe(check, sub, o):  # consistent and safe: flown if it beats the plan being flown
         messages.append("partial: safe, formation short")
         status = "partial"
         nom = Nominal(reintegrated(check, nom.states.shape[1]), nom.controls, nom.formation)

@@ -96,6 +96,14 @@ def test_a_replanned_rest_is_consistent_with_its_controls(v_plan):
     assert chk.formation_error == pytest.approx(r.formation_error, abs=0.05)
 
 
+def test_a_last_step_flyable_once_re_integrated_is_flyable_not_partial(v_plan):
+    # no fine check between the steps (check_defect < 0): only the last step's is
+    o = ReplanOptions(check_defect=-1.0, max_iterations=4, give_up=(99, 1e9))
+    r = replan(v_plan, 7.3, mid_flight(v_plan, 4), (-5.0, 0.0), o)
+    assert r.status == "flyable" and r.usable and not r.partial, r.messages
+    assert r.iterations == 4 and r.formation_error <= o.flyable_formation
+
+
 def test_too_late_to_replan(v_plan):
     states = {tr.id: tr.states[39].copy() for tr in v_plan.trajectories}
     r = replan(v_plan, 77.0, states, (0.0, 5.0))
