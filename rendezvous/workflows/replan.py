@@ -11,7 +11,9 @@ hand over the changed missions, report every replan.
    the fleet wind estimator (`rendezvous.mav.gcs.wind`), and every `check_every` seconds decides
    whether to replan (`decide`): when the estimate is certain enough and differs from the wind the
    current plan assumes by more than `wind_change`, or when the current plan flown in the estimated
-   wind is predicted to miss the formation or the separation (`predict_miss`);
+   wind is predicted to miss the formation or the separation (`predict_miss`). The estimate must
+   have settled first (`settled`), except right after a step of the air the estimator detected:
+   then it is made of samples of the new air only, and counts once they span `fresh_span` s;
 4. a replan (`rendezvous.planner.replan.replan`) starts from the states measured from the same
    telemetry (position, ground velocity less the wind, airspeed), takes effect at the first plan
    node at least `latency` s later; the simulated clock runs on to that node, and each vehicle
@@ -25,8 +27,9 @@ hand over the changed missions, report every replan.
    new ones if the mixed plan still holds the separation at its nodes, and otherwise go back to
    their old missions from the same node (the old plan was separated). Recorded in the replan's
    entry. A "partial" replan (safe, formation short) is flown when it misses the formation by
-   less than `partial_gain` times what the current plan is predicted to, and is replanned again
-   `min_interval` later.
+   less than `partial_gain` times what the current plan is predicted to (a plan made before a
+   detected step of the air: at least `predict_formation`; `take_partial`), and is replanned
+   again `min_interval` later.
 5. flies to the rendezvous time plus `verify.margin_after`, and writes report.json (the flight
    report of `rendezvous.sim.report` against the plan as last replanned, plus `replans`: time,
    trigger, wind estimate, objective, solve time, vehicles updated), flight.csv, flight.png and
@@ -64,6 +67,9 @@ class ReplanLoopOptions:
     sigma_max: float = 0.5  # m/s: a less certain estimate waits
     settle: tuple[float, float] = (2.0, 0.3)  # (s, m/s): the estimate must have moved less than
     # this over that long (a wind that is still changing is replanned for once it has settled)
+    # s of samples of the new air the estimate needs after a step the estimator detected (it
+    # then counts as settled: see `settled`)
+    fresh_span: float = 1.0
     predict_formation: float = 15.0  # m: predicted formation error that triggers
     # m below the separation R that a predicted separation must be to trigger (the prediction
     # holds today's deviations to the end: a metre short is within what it cannot tell)
@@ -271,6 +277,10 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
             last_replan = -math.inf
             pending: tuple[Any, dict[int, Any], list[int], dict[str, Any]] | None = None
             partial_flown = False  # the plan flown is a partial replan (formation short)
+            # the estimator's last detected step of the air, and when the loop first saw it
+            step: tuple[float, float] | None = None  # (when it happened, when it was seen)
+            steps_seen: list[tuple[float, float]] = []
+            plan_after_step = False  # the plan flown was made after the last detected step
             while fleet.t < end - 1e-9:
                 fleet.step()
                 if o.wind_step is not None and not stepped and fleet.t >= o.wind_step[0] - 1e-9:
@@ -338,6 +348,7 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
                         # the refusing vehicles fly their old missions: the plan flown mixes them
                         current = mixed
                         partial_flown = r.partial
+                        plan_after_step = step is not None
                         segments.append((r.t_start, mixed_plan(_shifted(current, r.t_start, r.sub),
                                                                r.sub, refused)))
                     pending = None
@@ -347,9 +358,12 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
                 est = estimator.estimate()
                 if est is not None:
                     estimates.append((fleet.t, est.north, est.east, est.sigma))
+                    if est.changed_at is not None and (step is None or est.changed_at != step[0]):
+                        step, plan_after_step = (est.changed_at, fleet.t), False
+                        steps_seen.append(step)
                 if not o.enabled or pending is not None or est is None or len(replans) >= o.max_replans:
                     continue
-                if not settled(o, estimates):
+                if not settled(o, estimates, step):
                     continue
                 trigger = decide(o, fleet.t, last_replan, est, current, tele, partial_flown)
                 if trigger is None:
@@ -365,7 +379,8 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
                 accept = r.usable
                 if r.partial:  # safe but short of the formation: flown if it misses by less
                     form_now, _ = predict_miss(current, t_meas, states)
-                    accept = r.formation_error < o.partial_gain * form_now
+                    accept = take_partial(o, r.formation_error, form_now,
+                                          step is not None and not plan_after_step)
                     record.update(predicted_formation_m=form_now, partial_taken=accept)
                 if not accept:
                     continue
@@ -386,6 +401,7 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
     report = flight_report(current, log, scenario.verify, scenario.separation, seqs,
                            {"total_s": time.perf_counter() - t_wall}, flight, planned)
     report["replans"] = replans
+    report["wind_steps"] = [{"t_s": t, "seen_s": seen} for t, seen in steps_seen]
     report["wind_estimates"] = [{"t_s": t, "north_mps": n, "east_mps": e, "sigma_mps": s}
                                 for t, n, e, s in estimates]
     out.mkdir(parents=True, exist_ok=True)
@@ -471,14 +487,41 @@ def _mission_start(vehicle: Any, seq: int, timeout: float) -> str:
             else f"MISSION_START refused ({command_result_name(result)})")
 
 
-def settled(o: ReplanLoopOptions, estimates: list[tuple[float, float, float, float]]) -> bool:
-    """Whether the wind estimate has moved less than `o.settle[1]` over the last `o.settle[0]` s."""
+def settled(o: ReplanLoopOptions, estimates: list[tuple[float, float, float, float]],
+            step: tuple[float, float] | None = None) -> bool:
+    """Whether the wind estimate has moved less than `o.settle[1]` over the last `o.settle[0]` s.
+
+    `step` (s, s): when the estimator's last detected step of the air happened and when the loop
+    first saw it (the estimator then dropped its samples from before the step). The estimates
+    from before it was seen do not count, and until `o.settle[0]` s after that the estimate
+    counts as settled once its samples of the new air span `o.fresh_span` s (the vehicles'
+    sideslip in the first moments after a step is not wind): waiting for it to settle would
+    hand the replan over seconds later."""
     span, tol = o.settle
-    if not estimates or estimates[-1][0] - estimates[0][0] < span - 1e-9:
+    if not estimates:
         return False
     t_now, n_now, e_now, _ = estimates[-1]
-    recent = [(n, e) for t, n, e, _ in estimates if t >= t_now - span - 1e-9]
+    start = estimates[0][0]
+    if step is not None and step[1] > start:
+        t_change, start = step
+        if t_now - start < span - 1e-9:
+            return t_now - t_change >= o.fresh_span - 1e-9
+    if t_now - start < span - 1e-9:
+        return False
+    recent = [(n, e) for t, n, e, _ in estimates if t >= max(t_now - span, start) - 1e-9]
     return max(math.hypot(n - n_now, e - e_now) for n, e in recent) <= tol
+
+
+def take_partial(o: ReplanLoopOptions, formation: float, predicted: float,
+                 before_step: bool = False) -> bool:
+    """Whether a partial replan (safe, `formation` m short) is flown instead of the plan being
+    flown, predicted to end `predicted` m off (`predict_miss`): when it misses by less than
+    `o.partial_gain` times that. `before_step`: the plan being flown was made before the last
+    step of the air the estimator detected; it has not had the time to deviate, so its
+    deviations do not tell its miss: the loop's own trigger level (`o.predict_formation`) does
+    when it is the larger."""
+    bar = max(predicted, o.predict_formation) if before_step else predicted
+    return formation < o.partial_gain * bar
 
 
 def decide(o: ReplanLoopOptions, t: float, last_replan: float, est: Any, plan: Plan,

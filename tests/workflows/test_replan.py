@@ -23,6 +23,8 @@ from rendezvous.workflows.replan import (
     fly_replanning,
     mixed_plan,
     predict_miss,
+    settled,
+    take_partial,
 )
 
 SOUTHERLY = (5.0, 0.0)  # from the south: the air moves north
@@ -129,6 +131,33 @@ def test_a_partial_plan_is_replanned_again_only_when_a_replan_may_happen():
     missing = _Telemetry(_Frame(), None)
     missing.states = lambda wind: (20.0, {})  # no vehicle heard from: no replan to predict from
     assert decide(o, 20.0, -math.inf, calm, p, missing, partial=True) is None
+
+
+def test_right_after_a_detected_step_the_estimate_needs_no_settle_wait():
+    s = load_scenario(config_path("paper-v-j3cub.toml")).first(3)
+    p = synthetic_plan(s, seed=1)
+    o = ReplanLoopOptions()
+    calm = [(float(t), 0.0, 0.0, 0.05) for t in range(25, 32)]
+    at32 = calm + [(32.0, 5.2, 0.3, 0.22)]  # the estimator dropped the calm samples at 32 s
+    assert not settled(o, at32)  # without the step: it moved 5 m/s within the settle time
+    assert settled(o, at32, (30.5, 32.0))  # 1.5 s of the new air only
+    assert not settled(o, at32, (31.5, 32.0))  # its first second: the sideslip of the step
+    at33 = at32 + [(33.0, 5.1, 0.2, 0.2)]
+    assert settled(o, at33, (31.5, 32.0))
+    # once the settle time has passed since the step, the rule again, on the fresh estimates
+    assert settled(o, at33 + [(34.0, 5.0, 0.1, 0.18)], (30.5, 32.0))
+    assert not settled(o, at33 + [(34.0, 4.5, 0.0, 0.18)], (30.5, 32.0))
+    # and the replan is decided at the estimate the step was first seen with
+    tele = _tele_at(p, 32.0)
+    assert "wind" in decide(o, 32.0, -math.inf, _estimate(5.2, 0.4), p, tele)
+
+
+def test_a_partial_replan_after_a_step_is_weighed_against_the_trigger_level():
+    o = ReplanLoopOptions()  # predict_formation 15 m, partial_gain 0.5
+    assert not take_partial(o, 3.0, 3.3)  # the plan flown deviates little
+    assert take_partial(o, 3.0, 3.3, before_step=True)  # but it was made for the air before
+    assert not take_partial(o, 8.0, 3.3, before_step=True)
+    assert take_partial(o, 3.0, 20.0) and take_partial(o, 9.0, 20.0, before_step=True)
 
 
 def test_the_hand_over_is_one_of_the_known_ways():
