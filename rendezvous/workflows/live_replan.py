@@ -203,6 +203,9 @@ class LiveReplanner:
         self._next_check = self.loop.check_every
         self._last_replan = -math.inf
         self._worker: threading.Thread | None = None
+        self._step: tuple[float, float] | None = None  # the last step of the air: (happened, seen)
+        self._changed_at: float | None = None
+        self._plan_after_step = False  # the plan flown was made after that step
         self._job: _Job | None = None
         self._taps = []
         for u, s in sessions.items():
@@ -253,8 +256,12 @@ class LiveReplanner:
         if est is None:
             return
         self.estimates.append((t, est.north, est.east, est.sigma))
-        if not self.loop.enabled or len(self.records) >= self.loop.max_replans or not settled(self.loop,
-                                                                                             self.estimates):
+        if est.changed_at is not None and (self._step is None or est.changed_at != self._changed_at):
+            # a step of the air (on the vehicles' clocks): on ours, when it happened and when seen
+            self._changed_at = est.changed_at
+            self._step, self._plan_after_step = (t - (est.t - est.changed_at), t), False
+        if (not self.loop.enabled or len(self.records) >= self.loop.max_replans
+                or not settled(self.loop, self.estimates, self._step)):
             return
         trigger = decide(self.loop, t, self._last_replan, est, self.plan, self._view, self.partial_flown)
         if trigger is None:
@@ -275,6 +282,7 @@ class LiveReplanner:
         r = job.result
         self.plan = job.plan
         self.partial_flown = bool(r.partial)
+        self._plan_after_step = True
         from rendezvous.workflows.replan import _shifted, mixed_plan
 
         self.segments.append((r.t_start, mixed_plan(_shifted(job.plan, r.t_start, r.sub), r.sub,
@@ -299,7 +307,13 @@ class LiveReplanner:
     def _replan_and_hand_over(self, job: _Job, wind: tuple[float, float]) -> None:
         from rendezvous.mav.missions.build import timed_mission
         from rendezvous.planner.replan import replan
-        from rendezvous.workflows.replan import _changed, mixed_plan, node_separation, predict_miss
+        from rendezvous.workflows.replan import (
+            _changed,
+            mixed_plan,
+            node_separation,
+            predict_miss,
+            take_partial,
+        )
 
         rec = job.record
         t_meas, states = live_states(self.telemetry, self.boot0, self.home, wind)
@@ -318,7 +332,8 @@ class LiveReplanner:
         accept = r.usable
         if r.partial:
             form_now, _ = predict_miss(self.plan, t_meas, states)
-            accept = r.formation_error < self.loop.partial_gain * form_now
+            accept = take_partial(self.loop, r.formation_error, form_now,
+                                  self._step is not None and not self._plan_after_step)
             rec.update(predicted_formation_m=form_now, partial_taken=accept)
         if not accept:
             return
