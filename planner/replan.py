@@ -100,8 +100,9 @@ class ReplanOptions:
     flyable_formation: float = 2.5  # m, re-integrated formation error
     speed_headroom: float | None = 1.0  # m/s kept from the speed limits; None: the scenario's
     # m/s^2: a UAV starting outside the headroom band gets a band of its own that closes in at
-    # this rate (Limits.speed_headroom_ramp); 0: the band shrinks for every UAV instead
-    speed_headroom_ramp: float = 0.0
+    # this rate (Limits.speed_headroom_ramp); 0: the band shrinks for every UAV instead; None:
+    # the scenario's
+    speed_headroom_ramp: float | None = None
     blend_start: int = 5  # nodes over which the initial deviation from the old plan fades out
     blend_end: int = 8  # nodes over which the terminal speed, course, angle are blended in
 
@@ -234,20 +235,22 @@ def terminal_targets(scenario: Scenario, points: tuple[int, ...], turns: np.ndar
 
 def remaining_scenario(scenario: Scenario, t_start: float, intervals: int,
                        initial: dict[int, np.ndarray], wind: tuple[float, float],
-                       headroom: float | None = None, ramp: float = 0.0) -> Scenario:
+                       headroom: float | None = None, ramp: float | None = None) -> Scenario:
     """The scenario of the rest of the flight: these initial states, the time left, the wind.
     The speed headroom (kept for a wind the plan does not know) is `headroom` unless None. A UAV
     whose current speed lies inside it (it must stay feasible at the first node) shrinks it for
-    every UAV; with `ramp` (m/s^2, `Limits.speed_headroom_ramp`) only that UAV's band is widened
-    near the start, closing in at that rate (it shrinks only for a speed outside the limits)."""
+    every UAV; with a `ramp` (m/s^2, `Limits.speed_headroom_ramp`; None: the scenario's) only
+    that UAV's band is widened near the start, closing in at that rate, and the headroom shrinks
+    for every UAV only when one is within 1 m/s of a speed limit."""
     uavs = tuple(UAV(id=u.id, position=tuple(float(v) for v in initial[u.id][:3]),  # type: ignore
                      speed=float(initial[u.id][3]), course=float(initial[u.id][4]),
                      flight_path_angle=float(initial[u.id][5])) for u in scenario.uavs)
     lim = scenario.limits if headroom is None else replace(scenario.limits, speed_headroom=headroom)
-    lim = replace(lim, speed_headroom_ramp=ramp)
+    if ramp is not None:
+        lim = replace(lim, speed_headroom_ramp=ramp)
     lo, hi = lim.speed
     room = min(min(u.speed - lo, hi - u.speed) for u in uavs) - 1.0
-    if ramp > 0.0 and room >= 0.0:
+    if lim.speed_headroom_ramp > 0.0 and room >= 0.0:
         room = math.inf
     limits = lim if room >= lim.speed_headroom else replace(lim, speed_headroom=max(0.0, room))
     return scenario.with_changes(rendezvous_time=scenario.rendezvous_time - t_start,

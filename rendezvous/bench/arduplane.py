@@ -65,7 +65,7 @@ def run_case(scenario: Any, binary: Path, wind: tuple[float, float], supervisor:
             "min_separation_m": r["min_separation_m"]["value"], "pass": r["pass"],
             "arrival_delay_s": {u: v["arrival_delay_s"] for u, v in r["uavs"].items()},
             "wall_time_s": r["wall_time_s"],
-            "replans": [{"t_s": p["t_s"], "status": p["status"], "cpu_time_s": p.get("cpu_time_s"),
+            "replans": [{"t_s": p["t_s"], "status": p.get("status"), "cpu_time_s": p.get("cpu_time_s"),
                          "vehicles_updated": p["vehicles_updated"]} for p in r.get("replans", [])]}
 
 

@@ -165,7 +165,11 @@ def _run_live(args: argparse.Namespace, plan_options: Any) -> int:
     if args.vehicles is None:
         raise InputError(None, "--live", "needs --vehicles FILE (the flying fleet)")
     if args.replan and args.supervisor != "on":
-        raise InputError(None, "--replan", "needs --supervisor on (it follows the replanned flight)")
+        raise InputError(None, "--replan", "needs --supervisor on (it holds the schedule until each "
+                                           "hand-over and follows the replanned flight)")
+    if args.replan and args.backend != "pymavlink":
+        raise InputError(None, "--replan", "hands missions over with the pymavlink client only "
+                                           "(--backend pymavlink)")
     for flag, given in (("--plan", args.plan is not None), ("--wind", args.wind is not None),
                         ("--turbulence", args.turbulence is not None)):
         if given:

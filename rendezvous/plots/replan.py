@@ -59,11 +59,11 @@ def plot_replans(report: dict[str, Any], path: str | Path) -> None:
     ax1.grid(alpha=0.3)
     if replans:
         t = [r["t_s"] for r in replans]
-        ax2.bar(np.array(t) - 0.4, [r["solve_time_s"] for r in replans], width=0.8, label="wall")
-        ax2.bar(np.array(t) + 0.4, [r.get("cpu_time_s", 0.0) for r in replans], width=0.8, label="CPU")
+        ax2.bar(np.array(t) - 0.4, [r.get("solve_time_s") or 0.0 for r in replans], width=0.8, label="wall")
+        ax2.bar(np.array(t) + 0.4, [r.get("cpu_time_s") or 0.0 for r in replans], width=0.8, label="CPU")
         for r in replans:
-            ax2.annotate(f"{r['status']}\n{len(r.get('vehicles_updated', []))} UAVs",
-                         (r["t_s"], r["solve_time_s"]), fontsize=7, ha="center", va="bottom")
+            ax2.annotate(f"{r.get('status', '?')}\n{len(r.get('vehicles_updated', []))} UAVs",
+                         (r["t_s"], r.get("solve_time_s") or 0.0), fontsize=7, ha="center", va="bottom")
     ax2.axhline(SOLVE_TARGET, color="r", ls="--", lw=1, label=f"{SOLVE_TARGET} s target")
     ax2.set_ylabel("replan time (s)")
     ax2.set_xlabel("t (s)")

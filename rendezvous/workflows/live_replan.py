@@ -60,9 +60,9 @@ class LiveReplanOptions:
     wind_message_sigma: float = 0.05  # m/s
     wall_budget: float = 2.0  # s of ours for the solve of a replan (its states are predicted to then)
     margin: float = 2.0  # s (vehicle clock) kept ahead of the switch
-    # rendezvous.planner.replan.ReplanOptions (latency is set here); None: `LIVE_REPLAN` (the
-    # headroom the supervisor keeps for the autopilot's own errors once the wind is known, and a
-    # band of its own for an aircraft handed over outside it)
+    # rendezvous.planner.replan.ReplanOptions (latency is set here); None: LIVE_HEADROOM and
+    # LIVE_RAMP (the headroom the supervisor keeps for the autopilot's own errors once the wind
+    # is known, and a band of its own for an aircraft handed over outside it)
     replan_options: Any = None
 
 
@@ -75,6 +75,7 @@ class _Job:
     refused: list[int] = field(default_factory=list)
     reverted: list[int] = field(default_factory=list)
     plan: Plan | None = None  # the plan flown after this job (None: unchanged)
+    switched: dict[int, float] = field(default_factory=dict)  # UAV id -> vehicle time of its upload
 
 
 def live_states(telemetry: dict[int, Any], boot0: dict[int, float], home: Any,
@@ -207,6 +208,7 @@ class LiveReplanner:
         self._changed_at: float | None = None
         self._plan_after_step = False  # the plan flown was made after that step
         self._job: _Job | None = None
+        self._stop = threading.Event()  # set: a worker still running stops before its next stage
         self._taps = []
         for u, s in sessions.items():
             tap = self._tap(u)
@@ -219,11 +221,22 @@ class LiveReplanner:
                 self.estimator.observe(uav, msg)
         return observe
 
-    def close(self) -> None:
-        """Stop observing; wait for a hand-over in progress (it must not be cut half way)."""
+    def close(self, timeout: float = 60.0) -> None:
+        """Stop observing; wait for a replan or hand-over in progress (it must not be cut half
+        way). One still running after `timeout` s is told to stop before its next stage and
+        recorded as such; `records` and `switched_at` are then copies that it no longer changes."""
         if self._worker is not None:
-            self._worker.join(timeout=60.0)
-            self._finish()
+            self._worker.join(timeout=timeout)
+            if self._worker.is_alive():
+                self._stop.set()
+                job = self._job
+                if job is not None:
+                    job.record["error"] = "still running at the end of the flight"
+                self.records = [dict(r) for r in self.records]
+                self.switched_at = dict(self.switched_at)
+                self._worker = self._job = None
+            else:
+                self._finish()
         for ch, tap in self._taps:
             if tap in ch.taps:
                 ch.taps.remove(tap)
@@ -267,8 +280,8 @@ class LiveReplanner:
         if trigger is None:
             return
         self._last_replan = t
-        job = _Job(record={"t_s": t, "trigger": trigger, "wind_estimate": est.to_json(),
-                           "vehicles_updated": [], "vehicles_refused": []})
+        job = _Job(record={"t_s": t, "trigger": trigger, "wind_estimate": est.to_json(), "status": "running",
+                           "solve_time_s": None, "vehicles_updated": [], "vehicles_refused": []})
         self.records.append(job.record)
         self._job = job
         self._worker = threading.Thread(target=self._work, args=(job, est.vector), name="live replan",
@@ -277,7 +290,10 @@ class LiveReplanner:
 
     def _finish(self) -> None:
         job, self._job, self._worker = self._job, None, None
-        if job is None or job.plan is None:
+        if job is None:
+            return
+        self.switched_at.update(job.switched)
+        if job.plan is None:
             return
         r = job.result
         self.plan = job.plan
@@ -302,6 +318,8 @@ class LiveReplanner:
             self._replan_and_hand_over(job, wind)
         except Exception as exc:  # noqa: BLE001 - recorded; the fleet keeps flying what it has
             rec["error"] = f"{type(exc).__name__}: {exc}"
+            if rec.get("status") == "running":
+                rec["status"] = "error"
             job.plan = None
 
     def _replan_and_hand_over(self, job: _Job, wind: tuple[float, float]) -> None:
@@ -335,7 +353,7 @@ class LiveReplanner:
             accept = take_partial(self.loop, r.formation_error, form_now,
                                   self._step is not None and not self._plan_after_step)
             rec.update(predicted_formation_m=form_now, partial_taken=accept)
-        if not accept:
+        if not accept or self._stop.is_set():
             return
         changed = _changed(self.plan, r.plan, r.k_start)
         rec["vehicles_changed"] = changed
@@ -347,22 +365,30 @@ class LiveReplanner:
                                                timed_mission(r.sub, u, self.mission_options[u]), r.t_start)
         left = r.t_start - self.t_now(time.monotonic())
         rec["hand_over_lead_s"] = left
+        if left < self.o.margin:  # the solve took longer than the latency: its start is gone
+            rec["not_handed_over"] = f"too late: the hand-over node was {left:.1f} s ahead"
+            return
         t_h = time.perf_counter()
-        errors = self._hand_over({u: (job.missions[u], r.t_start, cuts[u]) for u in changed})
+        errors = self._hand_over({u: (job.missions[u], r.t_start, cuts[u]) for u in changed}, job)
+        reports = {rep.uav: rep for rep in self.last_reports}
         rec["handover_wall_s"] = time.perf_counter() - t_h
-        rec["switched_to"] = {str(r.uav): r.extra.get("switched_to") for r in self.last_reports}
+        rec["switched_to"] = {str(u): rep.extra.get("switched_to") for u, rep in reports.items()}
         rec["handover_errors"] = {str(u): e for u, e in errors.items() if e}
         job.refused = [u for u in changed if errors[u]]
         job.taken = [u for u in changed if not errors[u]]
-        if job.refused:
-            back = self._hand_over({u: (self.missions[u], self.offsets[u], None) for u in job.refused})
+        # a vehicle whose new mission did not verify kept its old list (the autopilot keeps it
+        # until a new one is complete); one verified but not switched has the new one: it gets
+        # its old mission back
+        back_to_old = [u for u in job.refused if reports[u].verified]
+        if back_to_old:
+            back = self._hand_over({u: (self.missions[u], self.offsets[u], None) for u in back_to_old}, job)
             if any(back.values()):
                 rec["restore_errors"] = {str(u): e for u, e in back.items() if e}
         mixed = mixed_plan(self.plan, r.plan, job.refused)
         sep = node_separation(mixed, r.k_start)
         rec.update(vehicles_refused=job.refused, mixed_separation_m=sep)
         if job.refused and sep < self.plan.scenario.separation:
-            back = self._hand_over({u: (self.missions[u], self.offsets[u], None) for u in job.taken})
+            back = self._hand_over({u: (self.missions[u], self.offsets[u], None) for u in job.taken}, job)
             if any(back.values()):
                 rec.setdefault("restore_errors", {}).update({str(u): e for u, e in back.items() if e})
             job.reverted, job.taken = job.taken, []
@@ -371,22 +397,24 @@ class LiveReplanner:
         rec["vehicles_updated"] = job.taken
         job.plan = mixed
 
-    def _hand_over(self, missions: dict[int, tuple[Any, float, int | None]]) -> dict[int, str]:
+    def _hand_over(self, missions: dict[int, tuple[Any, float, int | None]], job: _Job) -> dict[int, str]:
         """Upload each UAV's (mission, its time 0, cut) on the run's links, verified. A vehicle
         whose current item is before `cut` (a `spliced` mission) flies on into the new part by
         itself; any other (or with cut None) is switched to its first NAV node still `margin` s
-        ahead. UAV id -> "" or what went wrong."""
+        ahead (or its first item of any kind still ahead). The vehicle time of each upload goes
+        to `job.switched`. UAV id -> "" or what went wrong."""
         from rendezvous.mav.gcs.upload import Missions, UploadJob, upload_all
 
         def item_ahead(u: int, mission: Any, t0: float, cut: int | None) -> Any:
             def pick() -> int | None:
                 t = self.telemetry[u].vehicle_time(time.monotonic(), self.rate) - self.boot0[u]
-                self.switched_at[u] = t
+                job.switched[u] = t
                 current = getattr(self.sessions[u].channel.latest.get("MISSION_CURRENT"), "seq", None)
                 if cut is not None and current is not None and current < cut:
                     return None
-                ahead = [w for w in mission.planned if w.node is not None and t0 + w.t >= t + self.o.margin]
-                return (ahead[0] if ahead else mission.planned[-1]).seq
+                later = [w for w in mission.planned if t0 + w.t >= t + self.o.margin]
+                nav = [w for w in later if w.node is not None]
+                return (nav or later or mission.planned[-1:])[0].seq
             return pick
 
         jobs = [UploadJob(self.vehicles[u], lambda _ap, items=m.items: Missions(list(items)),

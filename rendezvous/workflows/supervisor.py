@@ -98,7 +98,8 @@ def reference_tracks(plan: Plan, ahead_time: float, dt: float = 0.1,
     """UAV id -> (times, positions (M, 3), ground speeds) of the plan's trajectory then the formation
     leg (`ahead_time` s along the final ground velocity). `track`: the planned (times, states
     (N, M, 6)) to use instead of the plan's re-integrated one (a flight replanned in flight: each
-    plan flown from its hand-over on)."""
+    plan flown from its hand-over on, each in its own air: the ground speeds are then those of
+    its positions)."""
     from rendezvous.sim.report import planned_track
 
     t, states = planned_track(plan, dt) if track is None else track
@@ -110,8 +111,11 @@ def reference_tracks(plan: Plan, ahead_time: float, dt: float = 0.1,
     for i, tr in enumerate(plan.trajectories):
         s = states[i]
         p = np.vstack([s[:, :3], s[-1, :3] + extra[:, None] * vf[None, :]])
-        gv = np.column_stack([s[:, 3] * np.cos(s[:, 4]) * np.cos(s[:, 5]) + wind[0],
-                              s[:, 3] * np.sin(s[:, 4]) * np.cos(s[:, 5]) + wind[1]])
+        if track is None:
+            gv = np.column_stack([s[:, 3] * np.cos(s[:, 4]) * np.cos(s[:, 5]) + wind[0],
+                                  s[:, 3] * np.sin(s[:, 4]) * np.cos(s[:, 5]) + wind[1]])
+        else:  # plans flown in different air: the ground speed of the positions themselves
+            gv = np.gradient(s[:, :2], t, axis=0)
         g = np.concatenate([np.hypot(gv[:, 0], gv[:, 1]), np.full(len(extra), math.hypot(vf[0], vf[1]))])
         out[tr.id] = (np.concatenate([t, t[-1] + extra]), p, g)
     return out

@@ -52,7 +52,8 @@ def test_a_uav_starting_outside_the_headroom_band_gets_a_band_of_its_own_that_cl
     s2 = s.with_changes(uavs=(fast, s.uavs[1]), limits=lim)
     lo, hi = lim.planning_speed_band(np.array([31.0, 26.0, 36.0]), np.array([0.0, 4.0, 12.0, 40.0]))
     np.testing.assert_allclose(hi[0], [31.0, 30.0, 28.0, 28.0])  # closing in at 0.25 m/s^2
-    np.testing.assert_allclose(hi[1], 28.0) and np.testing.assert_allclose(lo[:2], 25.0)
+    np.testing.assert_allclose(hi[1], 28.0)
+    np.testing.assert_allclose(lo[:2], 25.0)
     np.testing.assert_allclose(hi[2], [33.0, 33.0, 33.0, 28.0])  # never above the limits
     p = problem_data(s2, (0, 1))
     assert p.state_hi.shape == (2, s.intervals, 6)

@@ -115,3 +115,15 @@ def test_supervised_states_keep_the_planned_ground_velocity_and_the_deviation():
         ground = lambda z, w: np.array([z[3] * math.cos(z[4]) * math.cos(z[5]) + w[0],  # noqa: E731
                                         z[3] * math.sin(z[4]) * math.cos(z[5]) + w[1], z[3] * math.sin(z[5])])
         assert ground(x, (5.0, -2.0)) == pytest.approx(ground(y, s.wind))  # the schedule's ground velocity
+
+
+def test_fly_live_replan_needs_the_supervisor_and_the_pymavlink_client(run_cli, tmp_path):
+    from rendezvous.infra.resources import config_path
+
+    out = tmp_path / "out"
+    base = ("fly", config_path("paper-v-arduplane.toml"), "--out", out, "--live", "--vehicles",
+            tmp_path / "v.toml", "--replan")
+    for extra, what in ((("--supervisor", "off"), "--supervisor on"), (("--backend", "mavsdk"), "pymavlink")):
+        code, _, err = run_cli(*base, *extra)
+        assert code == 2 and err.count("\n") == 1 and "--replan" in err and what in err
+    assert not out.exists()
