@@ -299,17 +299,17 @@ class LiveReplanner:
         self.plan = job.plan
         self.partial_flown = bool(r.partial)
         self._plan_after_step = True
-        from rendezvous.workflows.replan import _shifted, mixed_plan
+        from rendezvous.workflows.replan import mixed_plan, shifted_plan
 
-        self.segments.append((r.t_start, mixed_plan(_shifted(job.plan, r.t_start, r.sub), r.sub,
+        self.segments.append((r.t_start, mixed_plan(shifted_plan(job.plan, r.t_start, r.sub), r.sub,
                                                     job.refused + job.reverted)))
         for u in job.taken:
             self.missions[u] = job.missions[u]
             self.offsets[u] = r.t_start
         if self.supervisor is not None:
-            from rendezvous.workflows.replan import _planned_track
+            from rendezvous.workflows.replan import segments_track
 
-            self.supervisor.follow(self.plan, _planned_track(self.segments, 0.1))
+            self.supervisor.follow(self.plan, segments_track(self.segments, 0.1))
 
     # -- the worker --------------------------------------------------------------------------------
     def _work(self, job: _Job, wind: tuple[float, float]) -> None:
@@ -326,7 +326,7 @@ class LiveReplanner:
         from rendezvous.mav.missions.build import timed_mission
         from rendezvous.planner.replan import replan
         from rendezvous.workflows.replan import (
-            _changed,
+            changed_uavs,
             mixed_plan,
             node_separation,
             predict_miss,
@@ -355,7 +355,7 @@ class LiveReplanner:
             rec.update(predicted_formation_m=form_now, partial_taken=accept)
         if not accept or self._stop.is_set():
             return
-        changed = _changed(self.plan, r.plan, r.k_start)
+        changed = changed_uavs(self.plan, r.plan, r.k_start)
         rec["vehicles_changed"] = changed
         if not changed:
             return

@@ -176,7 +176,8 @@ def predict_miss(plan: Plan, t: float, states: dict[int, np.ndarray]) -> tuple[f
     return form, float(np.min(d - rel[None, :]))
 
 
-def _changed(old: Plan, new: Plan, k0: int, tol: float = 1.0) -> list[int]:
+def changed_uavs(old: Plan, new: Plan, k0: int, tol: float = 1.0) -> list[int]:
+    """The UAVs whose trajectory from node k0 on moved by more than `tol` m (their missions change)."""
     out = []
     for tr in new.trajectories:
         a = old.trajectory(tr.id).states[k0:, :3]
@@ -202,7 +203,7 @@ def mixed_plan(old: Plan, new: Plan, keep: list[int]) -> Plan:
                 iterations=new.iterations, timing=new.timing, info=new.info)
 
 
-def _shifted(plan: Plan, t_start: float, like: Plan) -> Plan:
+def shifted_plan(plan: Plan, t_start: float, like: Plan) -> Plan:
     """`plan`'s trajectories from t_start on, on `like`'s time axis (which starts there)."""
     from rendezvous.planner.plan_io import Trajectory
 
@@ -214,7 +215,7 @@ def _shifted(plan: Plan, t_start: float, like: Plan) -> Plan:
     return Plan(scenario=like.scenario, status=plan.status, objective=plan.objective, trajectories=trs)
 
 
-def _planned_track(plans: list[tuple[float, Plan]], dt: float) -> tuple[np.ndarray, np.ndarray]:
+def segments_track(plans: list[tuple[float, Plan]], dt: float) -> tuple[np.ndarray, np.ndarray]:
     """The planned continuous trajectories of a replanned flight: each plan's re-integrated track
     (`rendezvous.sim.report.planned_track` of its remaining part) from its start time on."""
     from rendezvous.sim.report import planned_track
@@ -350,7 +351,7 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
                         current = mixed
                         partial_flown = r.partial
                         plan_after_step = step is not None
-                        segments.append((r.t_start, mixed_plan(_shifted(current, r.t_start, r.sub),
+                        segments.append((r.t_start, mixed_plan(shifted_plan(current, r.t_start, r.sub),
                                                                r.sub, refused)))
                     pending = None
                 if fleet.t < next_check - 1e-9:
@@ -386,14 +387,14 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
                 if not accept:
                     continue
                 new_missions = build_missions(r.sub)
-                changed = _changed(current, r.plan, r.k_start)
+                changed = changed_uavs(current, r.plan, r.k_start)
                 record["vehicles_changed"] = changed
                 pending = (r, new_missions, changed, record)
         log = fleet.flight_log()
     # the rendezvous item of each UAV's last mission, reached after its last switch
     for u, t_sw in last_switch.items():
         log.reached[u] = [e for e in log.reached.get(u, []) if e[0] >= t_sw - 1e-9]
-    planned = _planned_track(segments, 1.0 / log.rate)
+    planned = segments_track(segments, 1.0 / log.rate)
     flight = {"airframe": scenario.sim.airframe, "wind_mps": list(wind0),
               "wind_step": ([o.wind_step[0], list(o.wind_step[1])] if o.wind_step else None),
               "planned_wind_mps": list(first.scenario.wind), "replanning": o.enabled,
