@@ -4,8 +4,12 @@ This is the paper's own comparison (a typical NLP method on the same transcripti
 guess as our SCP): states s = (x, y, h, V, chi, gamma) and controls u = (u1, u2, u3) at the K + 1
 nodes of every UAV, the trapezoidal rule (17) on the dynamics (6), the initial states (18), control
 and state bounds (19)-(20), obstacles (21) and 3D separation (22) on squared distances, the
-formation terminal equalities (23) with the formation's location (X, Y) free, the zone (24), and
-the objective sum_i sum_k sqrt(||u_i(k)||^2 + eps) h (the paper's L2 norm smoothed, eps = 1e-4) or
+formation terminal equalities (23) with the formation's location (X, Y) free, the zone (24), and,
+beyond the paper's P5, what the scenario states and our planner keeps too: the planned wind in
+the position dynamics, the obstacles grown by the tracking margin, each pair's planned
+separation (`rendezvous.planner.separation.required_separation`), and the energy-rate limits
+g sin(gamma) + u1 within the scenario's table at |u2| (bilinear, held outside the grid) at every
+node; and the objective sum_i sum_k sqrt(||u_i(k)||^2 + eps) h (the paper's L2 norm smoothed, eps = 1e-4) or
 the energy sum ||u||^2 h. The terminal course is held at the multiple of 2 pi the guess ends at.
 
 The NLP is built once as a CasADi SX graph (exact sparse Jacobian and Hessian) in scaled variables
@@ -23,8 +27,10 @@ from typing import Any
 
 import numpy as np
 from rendezvous.planner.assignment import Assignment
+from rendezvous.planner.dynamics import G
 from rendezvous.planner.plan_io import Trajectory
 from rendezvous.planner.scenario import Scenario
+from rendezvous.planner.separation import required_separation
 
 from rendezvous.infra.errors import InputError
 from rendezvous.infra.progress import Progress
@@ -91,8 +97,10 @@ class _Data:
     s_hi: np.ndarray
     u_scale: np.ndarray
     obstacles: np.ndarray  # (M, 3) x, y, r
-    separation: float
+    separation: np.ndarray  # (N, N) planned separation of each pair (as the planner's)
     zone: tuple[float, float, float]  # cx, cy, r
+    wind: np.ndarray  # (2,) north, east m/s
+    energy: Any  # the scenario's EnergyRateLimits, or None
 
 
 def _data(scenario: Scenario, assignment: Assignment, guess: list[Trajectory]) -> _Data:
@@ -125,25 +133,29 @@ def _data(scenario: Scenario, assignment: Assignment, guess: list[Trajectory]) -
     s_lo = np.array([lim.x[0], lim.y[0], lim.altitude[0], v_lo, -np.inf, lim.flight_path_angle[0]])
     s_hi = np.array([lim.x[1], lim.y[1], lim.altitude[1], v_hi, np.inf, lim.flight_path_angle[1]])
     u_lo, u_hi = lim.u_min, lim.u_max
-    obstacles = np.array([[o.center[0], o.center[1], o.radius] for o in scenario.obstacles],
-                         dtype=float).reshape(-1, 3)
+    obstacles = np.array([[o.center[0], o.center[1], o.radius + lim.obstacle_margin]
+                          for o in scenario.obstacles], dtype=float).reshape(-1, 3)
     return _Data(n=n, k=k, h=scenario.step, s0=np.array([u.state for u in scenario.uavs]),
                  s_final=s_final, offsets=offs[:, :2].copy(), u_lo=u_lo, u_hi=u_hi, s_lo=s_lo,
                  s_hi=s_hi, u_scale=np.maximum(np.abs(u_lo), np.abs(u_hi)), obstacles=obstacles,
-                 separation=scenario.planning_separation,
-                 zone=(scenario.zone.center[0], scenario.zone.center[1], scenario.zone.radius))
+                 separation=required_separation(scenario, tuple(assignment.points)),
+                 zone=(scenario.zone.center[0], scenario.zone.center[1], scenario.zone.radius),
+                 wind=np.asarray(scenario.wind, dtype=float), energy=lim.energy_rate)
 
 
-def dynamics(s: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Eq. (6) for states (..., 6) and controls (..., 3), numpy: x north, y east, chi from north."""
+def dynamics(s: np.ndarray, u: np.ndarray, wind: np.ndarray | None = None) -> np.ndarray:
+    """Eq. (6) for states (..., 6) and controls (..., 3), numpy: x north, y east, chi from north;
+    `wind` (north, east m/s) adds to the position rates."""
     v, chi, gam = s[..., 3], s[..., 4], s[..., 5]
-    return np.stack([v * np.cos(gam) * np.cos(chi), v * np.cos(gam) * np.sin(chi), v * np.sin(gam),
-                     u[..., 0], u[..., 1] / (v * np.cos(gam)), u[..., 2] / v], axis=-1)
+    w = np.zeros(2) if wind is None else np.asarray(wind, dtype=float)
+    return np.stack([v * np.cos(gam) * np.cos(chi) + w[0], v * np.cos(gam) * np.sin(chi) + w[1],
+                     v * np.sin(gam), u[..., 0], u[..., 1] / (v * np.cos(gam)), u[..., 2] / v], axis=-1)
 
 
-def trapezoidal_defects(states: np.ndarray, controls: np.ndarray, h: float) -> np.ndarray:
+def trapezoidal_defects(states: np.ndarray, controls: np.ndarray, h: float,
+                        wind: np.ndarray | None = None) -> np.ndarray:
     """Eq. (17) residuals s(k) - s(k-1) - h/2 (f(k) + f(k-1)), shape (K, 6)."""
-    f = dynamics(states, controls)
+    f = dynamics(states, controls, wind)
     return states[1:] - states[:-1] - 0.5 * h * (f[1:] + f[:-1])
 
 
@@ -166,7 +178,7 @@ def check(scenario: Scenario, assignment: Assignment, trajectories: list[Traject
     d = _data(scenario, assignment, guess if guess is not None else trajectories)
     S = np.array([tr.states for tr in trajectories])  # (N, K+1, 6)
     U = np.array([tr.controls for tr in trajectories])
-    defect = np.abs(np.array([trapezoidal_defects(S[i], U[i], d.h) for i in range(d.n)]))
+    defect = np.abs(np.array([trapezoidal_defects(S[i], U[i], d.h, d.wind) for i in range(d.n)]))
     defects = {name: float(defect[..., c].max()) for c, name in enumerate(STATE_NAMES)}
 
     def worst(v: np.ndarray) -> float:
@@ -195,9 +207,13 @@ def check(scenario: Scenario, assignment: Assignment, trajectories: list[Traject
     if d.n >= 2:
         ii, jj = np.triu_indices(d.n, 1)
         sep = np.linalg.norm(S[ii, :, :3] - S[jj, :, :3], axis=-1)
-        viol["separation"] = worst(d.separation - sep)
+        viol["separation"] = worst(d.separation[ii, jj][:, None] - sep)
     else:
         viol["separation"] = 0.0
+    if d.energy is not None:
+        e = G * np.sin(S[..., 5]) + U[..., 0]
+        emin, emax = d.energy.bounds(S[..., 3], np.abs(U[..., 1]))
+        viol["energy_rate"] = worst(np.maximum(e - emax, emin - e))
     return defects, viol
 
 
@@ -241,8 +257,8 @@ def _build(ca: Any, d: _Data, kind: str) -> tuple[dict[str, Any], np.ndarray, np
         s, u = S[i], U[i]
         v, chi, gam = s[3, :], s[4, :], s[5, :]
         vc = v * ca.cos(gam)
-        f = ca.vertcat(vc * ca.cos(chi), vc * ca.sin(chi), v * ca.sin(gam), u[0, :],
-                       u[1, :] / vc, u[2, :] / v)
+        f = ca.vertcat(vc * ca.cos(chi) + float(d.wind[0]), vc * ca.sin(chi) + float(d.wind[1]),
+                       v * ca.sin(gam), u[0, :], u[1, :] / vc, u[2, :] / v)
         defect = s[:, 1:] - s[:, :-1] - 0.5 * h * (f[:, 1:] + f[:, :-1])
         add(defect / ca.repmat(ss, 1, k), 0.0, 0.0)  # (17), scaled per state
         # (23): terminal position on the free formation; h, V, chi, gamma are fixed by bounds
@@ -250,13 +266,17 @@ def _build(ca: Any, d: _Data, kind: str) -> tuple[dict[str, Any], np.ndarray, np
         for ox, oy, r in d.obstacles:  # (21) on squared distances, node 0 is fixed
             dx, dy = s[0, 1:] - ox, s[1, 1:] - oy
             add((dx * dx + dy * dy - r * r) / POSITION_SCALE ** 2, 0.0, np.inf)
+        if d.energy is not None:  # the energy-rate limits at every node
+            e = G * ca.sin(gam) + u[0, :]
+            lat = ca.sqrt(u[1, :] * u[1, :] + 1e-6)
+            add(e - _table(ca, d.energy.speed, d.energy.lateral, d.energy.maximum, v, lat), -np.inf, 0.0)
+            add(e - _table(ca, d.energy.speed, d.energy.lateral, d.energy.minimum, v, lat), 0.0, np.inf)
         sq = ca.sum1(u * u)
         cost += ca.sum2(sq if kind == "energy" else ca.sqrt(sq + SMOOTHING)) * h
-    r2 = d.separation ** 2 / POSITION_SCALE ** 2
     for i in range(n):  # (22) in 3D between every pair at every free node
         for j in range(i + 1, n):
             dp = S[i][0:3, 1:] - S[j][0:3, 1:]
-            add(ca.sum1(dp * dp) / POSITION_SCALE ** 2, r2, np.inf)
+            add(ca.sum1(dp * dp) / POSITION_SCALE ** 2, (d.separation[i, j] / POSITION_SCALE) ** 2, np.inf)
     cx, cy, rz = d.zone
     for dx, dy in d.offsets:  # (24) for every formation point
         px, py = ref[0] + dx - cx, ref[1] + dy - cy
@@ -279,6 +299,32 @@ def _build(ca: Any, d: _Data, kind: str) -> tuple[dict[str, Any], np.ndarray, np
     ubx = np.concatenate([*ubx_s, ubu, [np.inf, np.inf]])
     nlp = {"x": x, "f": cost, "g": ca.vertcat(*g)}
     return nlp, lbx, ubx, np.concatenate(lbg), np.concatenate(ubg)
+
+
+def _hats(ca: Any, grid: tuple[float, ...], x: Any) -> list[Any]:
+    """The weights of linear interpolation on `grid` at x (tent functions summing to 1, the end
+    ones 1 beyond the grid: held constant outside)."""
+    m = len(grid)
+    if m == 1:
+        return [1]
+    out = []
+    for j in range(m):
+        left = (x - grid[j - 1]) / (grid[j] - grid[j - 1]) if j > 0 else None
+        right = (grid[j + 1] - x) / (grid[j + 1] - grid[j]) if j < m - 1 else None
+        if left is None:
+            out.append(ca.fmin(1, ca.fmax(0, right)))
+        elif right is None:
+            out.append(ca.fmin(1, ca.fmax(0, left)))
+        else:
+            out.append(ca.fmax(0, ca.fmin(left, right)))
+    return out
+
+
+def _table(ca: Any, speed: tuple[float, ...], lateral: tuple[float, ...], table: np.ndarray,
+           v: Any, lat: Any) -> Any:
+    """`EnergyRateLimits`' bilinear table (rows |lateral|, columns speed) as a CasADi expression."""
+    hv, hl = _hats(ca, speed, v), _hats(ca, lateral, lat)
+    return sum(float(table[i, j]) * hl[i] * hv[j] for i in range(len(lateral)) for j in range(len(speed)))
 
 
 def _initial_point(d: _Data, guess: list[Trajectory], lbx: np.ndarray, ubx: np.ndarray) -> np.ndarray:

@@ -224,3 +224,39 @@ def test_progress_reports_iterations():
     lines = stream.getvalue().splitlines()
     assert lines[0].startswith("nlp: IPOPT iteration 1, objective ")
     assert lines[-1].startswith(f"nlp: IPOPT Solve_Succeeded after {r.iterations} iterations")
+
+
+@needs_casadi
+def test_the_energy_rate_table_in_the_nlp_is_the_scenario_s():
+    import casadi as ca
+    from rendezvous.planner.nlp_baseline import _table
+
+    from rendezvous.infra.resources import config_path
+
+    e = load_scenario(config_path("paper-v-j3cub.toml")).limits.energy_rate
+    assert e is not None and len(e.speed) > 1 and len(e.lateral) > 1
+    v, a = ca.SX.sym("v"), ca.SX.sym("a")
+    f = ca.Function("f", [v, a], [_table(ca, e.speed, e.lateral, e.maximum, v, a)])
+    rng = np.random.default_rng(3)
+    for vv, aa in zip(rng.uniform(e.speed[0] - 3, e.speed[-1] + 3, 40),
+                      rng.uniform(0.0, e.lateral[-1] + 1.0, 40), strict=True):
+        assert float(f(vv, aa)) == pytest.approx(float(e.bounds(np.array(vv), np.array(aa))[1]), abs=1e-9)
+
+
+@needs_casadi
+def test_a_windy_j3cub_case_is_solved_in_its_wind_within_its_energy_rate():
+    from rendezvous.planner.nlp_baseline import solve_nlp
+
+    from rendezvous.infra.resources import config_path
+
+    s = load_scenario(config_path("paper-v-j3cub.toml")).first(2).with_changes(wind=(0.0, 3.0))
+    a = assign(s)
+    r = solve_nlp(s, a, initial_guess(s, a, "timed"), ipopt_options={"max_cpu_time": 60.0})
+    assert r.success, r.status
+    assert r.max_defect < 1e-4 and r.violations["energy_rate"] < 1e-4  # both with the wind
+    S = np.array([t.states for t in r.trajectories])
+    U = np.array([t.controls for t in r.trajectories])
+    from rendezvous.planner.nlp_baseline import trapezoidal_defects
+
+    calm = max(float(np.abs(trapezoidal_defects(S[i], U[i], s.step)).max()) for i in range(2))
+    assert calm > 1.0  # the same trajectories are not a solution in still air
