@@ -31,7 +31,12 @@ COLUMNS = ("case", "family", "n", "shape", "limits", "obstacles", "wind", "slack
 NLP_FEASIBLE_TOL = 1e-3  # largest violation of P5 (m, m/s, rad) a solved NLP may keep
 
 
+NLP_GUESSES = ("timed", "dubins")  # the NLP's initial guesses, in order (as the planner's)
+
+
 def _nlp(case: SuiteCase, cap: float) -> dict[str, Any]:
+    """The NLP from the planner's initial guess, and from its fallback guess when that does not
+    give a feasible solution (IPOPT capped at `cap` s of CPU time per try); times are summed."""
     from rendezvous.planner.assignment import assign
     from rendezvous.planner.guess import initial_guess
     from rendezvous.planner.nlp_baseline import solve_nlp
@@ -40,14 +45,16 @@ def _nlp(case: SuiteCase, cap: float) -> dict[str, Any]:
     a = assign(s)
     t0 = time.perf_counter()
     c0 = time.process_time()
-    r = solve_nlp(s, a, initial_guess(s, a, "dubins"), objective="l2",
-                  ipopt_options={"max_cpu_time": float(cap)})
-    feasible = bool(r.success and r.max_violation <= NLP_FEASIBLE_TOL
-                    and r.max_defect <= NLP_FEASIBLE_TOL)
+    for guess in NLP_GUESSES:
+        r = solve_nlp(s, a, initial_guess(s, a, guess), objective="l2",
+                      ipopt_options={"max_cpu_time": float(cap)})
+        feasible = bool(r.success and r.max_violation <= NLP_FEASIBLE_TOL
+                        and r.max_defect <= NLP_FEASIBLE_TOL)
+        if feasible:
+            break
     return {"nlp_status": r.status, "nlp_feasible": feasible, "nlp_objective": r.l2_cost,
             "nlp_time_s": time.perf_counter() - t0, "nlp_cpu_s": time.process_time() - c0,
-            "nlp_max_violation": r.max_violation,
-            "nlp_max_defect": r.max_defect}
+            "nlp_max_violation": r.max_violation, "nlp_max_defect": r.max_defect, "nlp_guess": guess}
 
 
 def run_case(case: SuiteCase, options: Any, nlp_cap: float | None,
