@@ -24,7 +24,9 @@ known, to the same rendezvous time, warm-started from the plan being flown.
    re-integrated (consistent by construction); a dip between nodes raises the margins there
    (one repair round). A step that converges gets the fine check and repair rounds of a fresh
    plan. No consistent plan in sight after `give_up` steps: the replan stops (the loop tries
-   again later). A consistent plan that is safe but short of the formation is "partial";
+   again later). The last step is re-integrated too: flyable, it is the plan ("flyable", even
+   when its node defect was too large to check it earlier); consistent and safe but short of
+   the formation, it is "partial";
 6. only when asked (`allow_reassignment`) is the assignment reconsidered after a failure: the
    wind-aware (trochoidal) costs from the predicted states (`rendezvous.planner.trochoid`) pick
    the best assignment and, if it differs, the low level plans it from a Dubins guess.
@@ -97,6 +99,10 @@ class ReplanOptions:
     flyable_energy: float = 0.03  # m/s^2 over the energy-rate band
     flyable_formation: float = 2.5  # m, re-integrated formation error
     speed_headroom: float | None = 1.0  # m/s kept from the speed limits; None: the scenario's
+    # m/s^2: a UAV starting outside the headroom band gets a band of its own that closes in at
+    # this rate (Limits.speed_headroom_ramp); 0: the band shrinks for every UAV instead; None:
+    # the scenario's
+    speed_headroom_ramp: float | None = None
     blend_start: int = 5  # nodes over which the initial deviation from the old plan fades out
     blend_end: int = 8  # nodes over which the terminal speed, course, angle are blended in
 
@@ -229,17 +235,23 @@ def terminal_targets(scenario: Scenario, points: tuple[int, ...], turns: np.ndar
 
 def remaining_scenario(scenario: Scenario, t_start: float, intervals: int,
                        initial: dict[int, np.ndarray], wind: tuple[float, float],
-                       headroom: float | None = None) -> Scenario:
+                       headroom: float | None = None, ramp: float | None = None) -> Scenario:
     """The scenario of the rest of the flight: these initial states, the time left, the wind.
-    The speed headroom (kept for a wind the plan does not know) is `headroom` unless None, and it
-    shrinks where a UAV's current speed lies inside it (it must stay feasible
-    at the first node)."""
+    The speed headroom (kept for a wind the plan does not know) is `headroom` unless None. A UAV
+    whose current speed lies inside it (it must stay feasible at the first node) shrinks it for
+    every UAV; with a `ramp` (m/s^2, `Limits.speed_headroom_ramp`; None: the scenario's) only
+    that UAV's band is widened near the start, closing in at that rate, and the headroom shrinks
+    for every UAV only when one is within 1 m/s of a speed limit."""
     uavs = tuple(UAV(id=u.id, position=tuple(float(v) for v in initial[u.id][:3]),  # type: ignore
                      speed=float(initial[u.id][3]), course=float(initial[u.id][4]),
                      flight_path_angle=float(initial[u.id][5])) for u in scenario.uavs)
     lim = scenario.limits if headroom is None else replace(scenario.limits, speed_headroom=headroom)
+    if ramp is not None:
+        lim = replace(lim, speed_headroom_ramp=ramp)
     lo, hi = lim.speed
     room = min(min(u.speed - lo, hi - u.speed) for u in uavs) - 1.0
+    if lim.speed_headroom_ramp > 0.0 and room >= 0.0:
+        room = math.inf
     limits = lim if room >= lim.speed_headroom else replace(lim, speed_headroom=max(0.0, room))
     return scenario.with_changes(rendezvous_time=scenario.rendezvous_time - t_start,
                                  intervals=intervals, uavs=uavs, wind=(float(wind[0]), float(wind[1])),
@@ -423,7 +435,13 @@ def _solve(sub: Scenario, points: tuple[int, ...], nominal: Nominal, turns: np.n
                     f"separation {v.get('separation', 0.0):.2f} m, obstacle "
                     f"{v.get('obstacle', 0.0):.2f} m, energy {v.get('energy', 0.0):.3f}, "
                     f"re-integrated formation {check.formation_error:.2f} m")
-    if safe(check, sub, o):  # consistent and safe: flown if it beats the plan being flown
+    if flyable(check, sub, o):  # the last step's node defect was above check_defect, not its
+        # re-integrated trajectories: they are the plan, as for a flyable step
+        messages.append(f"flyable after {iterations} steps: re-integrated, formation "
+                        f"{check.formation_error:.2f} m")
+        status = "flyable"
+        nom = Nominal(reintegrated(check, nom.states.shape[1]), nom.controls, nom.formation)
+    elif safe(check, sub, o):  # consistent and safe: flown if it beats the plan being flown
         messages.append("partial: safe, formation short")
         status = "partial"
         nom = Nominal(reintegrated(check, nom.states.shape[1]), nom.controls, nom.formation)
@@ -465,7 +483,8 @@ def replan(plan: Plan, t_measured: float, states: dict[int, np.ndarray], wind: t
     # the scenario in the plan's UAV order
     order = [s.uav_index(i) for i in ids]
     s_ordered = s.with_changes(uavs=tuple(s.uavs[k] for k in order))
-    sub = remaining_scenario(s_ordered, t_start, K - k0, predicted, wind, o.speed_headroom)
+    sub = remaining_scenario(s_ordered, t_start, K - k0, predicted, wind, o.speed_headroom,
+                             o.speed_headroom_ramp)
     points = tuple(plan.trajectory(i).point - 1 for i in ids)
     turns = _course_turns(plan, s_ordered)
     t_sub = t_nodes[k0:] - t_start

@@ -96,6 +96,14 @@ def test_a_replanned_rest_is_consistent_with_its_controls(v_plan):
     assert chk.formation_error == pytest.approx(r.formation_error, abs=0.05)
 
 
+def test_a_last_step_flyable_once_re_integrated_is_flyable_not_partial(v_plan):
+    # no fine check between the steps (check_defect < 0): only the last step's is
+    o = ReplanOptions(check_defect=-1.0, max_iterations=4, give_up=(99, 1e9))
+    r = replan(v_plan, 7.3, mid_flight(v_plan, 4), (-5.0, 0.0), o)
+    assert r.status == "flyable" and r.usable and not r.partial, r.messages
+    assert r.iterations == 4 and r.formation_error <= o.flyable_formation
+
+
 def test_too_late_to_replan(v_plan):
     states = {tr.id: tr.states[39].copy() for tr in v_plan.trajectories}
     r = replan(v_plan, 77.0, states, (0.0, 5.0))
@@ -132,3 +140,18 @@ def test_blend_ends_meets_both_ends():
     B = blend_ends(S, start, end, 3, 4)
     assert np.allclose(B[:, 0], start) and np.allclose(B[:, -1, 2:], end)
     assert np.allclose(B[:, 4:6], 0.0)  # untouched in the middle
+
+
+def test_with_a_ramp_one_fast_uav_does_not_shrink_the_others_headroom():
+    from rendezvous.planner.replan import remaining_scenario
+
+    s = load_scenario(config_path("paper-v-arduplane.toml")).first(2)  # 20..33 m/s
+    states = {u.id: u.state.copy() for u in s.uavs}
+    states[1][3] = 31.0  # outside the 23..30 m/s band, 2 m/s below the limit
+    shrunk = remaining_scenario(s, 20.0, 40, states, (5.0, 0.0), headroom=3.0)
+    assert shrunk.limits.speed_headroom == pytest.approx(1.0)  # 33 - 31 - 1: for every UAV
+    kept = remaining_scenario(s, 20.0, 40, states, (5.0, 0.0), headroom=3.0, ramp=0.25)
+    assert kept.limits.speed_headroom == 3.0 and kept.limits.speed_headroom_ramp == 0.25
+    states[1][3] = 32.5  # within 1 m/s of the limit: it shrinks even so
+    assert remaining_scenario(s, 20.0, 40, states, (5.0, 0.0), headroom=3.0,
+                              ramp=0.25).limits.speed_headroom == 0.0
