@@ -132,6 +132,19 @@ def supervised_states(plan: Plan, t_measured: float, states: dict[int, np.ndarra
     return t_h, out
 
 
+SAME_POINT = 10.0  # m: a vehicle flying to an item that the new mission moves by less flies on
+
+
+def same_point(old: list[Any], new: list[Any], seq: int, tol: float = SAME_POINT) -> bool:
+    """Whether item `seq` is the same NAV command at (nearly) the same point in both lists."""
+    if not (0 <= seq < len(old) and seq < len(new)) or old[seq].command != new[seq].command:
+        return False
+    lat = math.radians(old[seq].x * 1e-7)
+    dn = (new[seq].x - old[seq].x) * 1e-7 * 111_195.0
+    de = (new[seq].y - old[seq].y) * 1e-7 * 111_195.0 * math.cos(lat)
+    return math.hypot(dn, de) <= tol and abs(new[seq].z - old[seq].z) <= tol
+
+
 def spliced(old: Any, old_t0: float, new: Any, t_start: float) -> tuple[Any, int]:
     """(mission, cut): `new` (a `TimedMission` of the rest of the flight from `t_start`) behind
     the part of `old` (the mission flown, its time 0 at `old_t0`) before it: `old`'s items before
@@ -406,12 +419,15 @@ class LiveReplanner:
         from rendezvous.mav.gcs.upload import Missions, UploadJob, upload_all
 
         def item_ahead(u: int, mission: Any, t0: float, cut: int | None) -> Any:
+            flown = self.missions[u].items
+
             def pick() -> int | None:
                 t = self.telemetry[u].vehicle_time(time.monotonic(), self.rate) - self.boot0[u]
                 job.switched[u] = t
                 current = getattr(self.sessions[u].channel.latest.get("MISSION_CURRENT"), "seq", None)
-                if cut is not None and current is not None and current < cut:
-                    return None
+                if cut is not None and current is not None and (
+                        current < cut or same_point(flown, mission.items, current)):
+                    return None  # it flies on to the same points: no switch
                 later = [w for w in mission.planned if t0 + w.t >= t + self.o.margin]
                 nav = [w for w in later if w.node is not None]
                 return (nav or later or mission.planned[-1:])[0].seq

@@ -127,3 +127,23 @@ def test_fly_live_replan_needs_the_supervisor_and_the_pymavlink_client(run_cli, 
         code, _, err = run_cli(*base, *extra)
         assert code == 2 and err.count("\n") == 1 and "--replan" in err and what in err
     assert not out.exists()
+
+
+def test_same_point_tells_an_item_moved_by_metres_from_one_moved_further():
+    from dataclasses import replace
+
+    from rendezvous.mav.missions.items import (
+        CMD_DO_CHANGE_SPEED,
+        CMD_NAV_WAYPOINT,
+        FRAME_GLOBAL_INT,
+        MissionItem,
+    )
+
+    from rendezvous.workflows.live_replan import same_point
+
+    a = MissionItem(seq=1, frame=FRAME_GLOBAL_INT, command=CMD_NAV_WAYPOINT, x=473977420, y=85455940, z=700.0)
+    near = replace(a, x=a.x + 450)  # 5 m north
+    far = replace(a, x=a.x + 1800)  # 20 m north
+    speed = replace(a, command=CMD_DO_CHANGE_SPEED)
+    assert same_point([a, a], [a, near], 1) and not same_point([a, a], [a, far], 1)
+    assert not same_point([a, a], [a, speed], 1) and not same_point([a], [a, a], 1)
