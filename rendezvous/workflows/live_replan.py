@@ -137,12 +137,13 @@ SAME_POINT = 10.0  # m: a vehicle flying to an item that the new mission moves b
 
 def same_point(old: list[Any], new: list[Any], seq: int, tol: float = SAME_POINT) -> bool:
     """Whether item `seq` is the same NAV command at (nearly) the same point in both lists."""
+    from rendezvous.mav.missions.geodesy import horizontal_distances
+
     if not (0 <= seq < len(old) and seq < len(new)) or old[seq].command != new[seq].command:
         return False
-    lat = math.radians(old[seq].x * 1e-7)
-    dn = (new[seq].x - old[seq].x) * 1e-7 * 111_195.0
-    de = (new[seq].y - old[seq].y) * 1e-7 * 111_195.0 * math.cos(lat)
-    return math.hypot(dn, de) <= tol and abs(new[seq].z - old[seq].z) <= tol
+    a, b = old[seq], new[seq]
+    d = float(horizontal_distances([a.lat, b.lat], [a.lon, b.lon], [a.z, b.z])[0])
+    return d <= tol and abs(b.z - a.z) <= tol
 
 
 def spliced(old: Any, old_t0: float, new: Any, t_start: float) -> tuple[Any, int]:
