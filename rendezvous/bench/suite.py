@@ -52,9 +52,20 @@ def _nlp(case: SuiteCase, cap: float) -> dict[str, Any]:
                         and r.max_defect <= NLP_FEASIBLE_TOL)
         if feasible:
             break
-    return {"nlp_status": r.status, "nlp_feasible": feasible, "nlp_objective": r.l2_cost,
-            "nlp_time_s": time.perf_counter() - t0, "nlp_cpu_s": time.process_time() - c0,
-            "nlp_max_violation": r.max_violation, "nlp_max_defect": r.max_defect, "nlp_guess": guess}
+    out = {"nlp_status": r.status, "nlp_feasible": feasible, "nlp_objective": r.l2_cost,
+           "nlp_time_s": time.perf_counter() - t0, "nlp_cpu_s": time.process_time() - c0,
+           "nlp_max_violation": r.max_violation, "nlp_max_defect": r.max_defect, "nlp_guess": guess}
+    if feasible:  # the NLP's solution held to our standard: re-integrated, checked between the nodes
+        import numpy as np
+
+        from rendezvous.planner.fine_check import fine_check
+        from rendezvous.planner.lowlevel import FORMATION_TOLERANCE
+
+        check = fine_check(s, a.points, np.array([t.states for t in r.trajectories]),
+                           np.array([t.controls for t in r.trajectories]), 0.05)
+        out["nlp_fine_ok"] = bool(check.passes(s, FORMATION_TOLERANCE))
+        out["nlp_fine_failures"] = check.failures(s)
+    return out
 
 
 def run_case(case: SuiteCase, options: Any, nlp_cap: float | None,
@@ -107,7 +118,10 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
     def stats(rs: list[dict[str, Any]]) -> dict[str, Any]:
         solved = [r for r in rs if r.get("nlp_feasible")]
         both = [r for r in solved if r["status"] == "converged"]
+        fine = [r for r in solved if r.get("nlp_fine_ok")]
         return {"cases": len(rs), "converged": sum(r["status"] == "converged" for r in rs),
+                "nlp_solved_fine": len(fine),
+                "converged_of_nlp_solved_fine": sum(r["status"] == "converged" for r in fine),
                 "infeasible": sum(r["status"] == "infeasible" for r in rs),
                 "nlp_solved": len(solved), "converged_of_nlp_solved": len(both),
                 "median_ratio": _median([r.get("ratio") for r in both]),
@@ -136,6 +150,9 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
                                if total["median_time_s"] else math.nan),
             "cpu_speedup_median": (total["median_nlp_cpu_s"] / total["median_cpu_s_nlp_cases"]
                                    if total["median_cpu_s_nlp_cases"] else math.nan),
+            "converged_fraction_of_nlp_solved_fine": (total["converged_of_nlp_solved_fine"]
+                                                      / total["nlp_solved_fine"]
+                                                      if total["nlp_solved_fine"] else math.nan),
             "max_time_20_uavs_s": max(large, default=math.nan),
             "refused_but_nlp_solved": refused_but_solved, "failures": failures}
 
@@ -172,6 +189,10 @@ def table(rows: list[dict[str, Any]], summary: dict[str, Any]) -> str:
                f"{_fmt(summary['cpu_speedup_median'], '.1f')}x CPU on the NLP cases (target 20x); "
                "slowest 20-UAV case "
                f"{_fmt(summary['max_time_20_uavs_s'], '.2f')} s (target 10 s)")
+    out.append(f"NLP solutions that also pass our fine-grid check (re-integrated, between the nodes): "
+               f"{summary['total']['nlp_solved_fine']} of {summary['total']['nlp_solved']}; converged "
+               f"of those: {summary['total']['converged_of_nlp_solved_fine']} "
+               f"({_fmt(summary['converged_fraction_of_nlp_solved_fine'], '.3f')})")
     if summary["refused_but_nlp_solved"]:
         out.append(f"REFUSED BUT SOLVED BY THE NLP: cases {summary['refused_but_nlp_solved']}")
     for f in summary["failures"]:

@@ -103,3 +103,23 @@ def test_nlp_column_on_a_small_case():
     row = run_case(suite_case(SMALL[1], 0), PlanOptions(), 60.0)
     assert row["nlp_feasible"], row["nlp_status"]
     assert 0.8 < row["ratio"] < 1.1
+    assert isinstance(row["nlp_fine_ok"], bool) and isinstance(row["nlp_fine_failures"], list)
+    assert row["nlp_fine_ok"] == (row["nlp_fine_failures"] == [])
+
+
+def test_the_summary_counts_the_nlp_solutions_that_pass_our_fine_grid_check():
+    from rendezvous.bench.suite import summarize
+
+    def row(case, status, nlp, fine=None):
+        r = {"case": case, "family": "V", "n": 3, "status": status, "reason": "", "time_s": 1.0,
+             "cpu_s": 1.0, "nlp_feasible": nlp, "nlp_time_s": 2.0, "nlp_cpu_s": 2.0, "ratio": 1.0}
+        if fine is not None:
+            r["nlp_fine_ok"] = fine
+        return r
+
+    s = summarize([row(0, "converged", True, True), row(1, "trust_region_collapsed", True, False),
+                   row(2, "converged", True, True), row(3, "converged", False)])
+    t = s["total"]
+    assert (t["nlp_solved"], t["converged_of_nlp_solved"]) == (3, 2)
+    assert (t["nlp_solved_fine"], t["converged_of_nlp_solved_fine"]) == (2, 2)
+    assert s["converged_fraction_of_nlp_solved_fine"] == 1.0
