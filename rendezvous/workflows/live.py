@@ -505,11 +505,10 @@ def _run(scenario: Scenario, vehicles: list[Any], fleet: _Fleet, o: LiveOptions,
                      supervisor.errors() if supervisor else None)
     first_plan = plan
     if replanner is not None:
-        from rendezvous.workflows.replan import segments_track
+        from rendezvous.workflows.replan import keep_reached_after, segments_track
 
         plan, missions = replanner.plan, replanner.missions  # the flight as last replanned
-        for u, t_sw in replanner.switched_at.items():  # its rendezvous item, after its last switch
-            log.reached[u] = [e for e in log.reached.get(u, []) if e[0] >= t_sw - 1e-9]
+        keep_reached_after(log, replanner.switched_at)  # the rendezvous item of its last mission
         planned = segments_track(replanner.segments, 1.0 / log.rate)
     else:
         planned = planned_track(plan, 1.0 / log.rate)

@@ -45,6 +45,7 @@ import numpy as np
 
 from rendezvous.mav.missions.geodesy import geodetic_to_local
 from rendezvous.planner.plan_io import Plan
+from rendezvous.workflows.replan import air_state
 
 LIVE_HEADROOM = 3.0  # m/s of speed headroom in a live replan (docs/arduplane.md)
 LIVE_RAMP = 0.25  # m/s^2 at which the band closes in on an aircraft handed over outside it
@@ -93,10 +94,7 @@ def live_states(telemetry: dict[int, Any], boot0: dict[int, float], home: Any,
         dt = t - float(r[0] - boot0[u])
         x, y, h = (float(v) for v in geodetic_to_local(r[2], r[3], r[4], home))
         vn, ve, vu = float(r[5]), float(r[6]), -float(r[7])
-        an, ae = vn - wind[0], ve - wind[1]
-        v = math.sqrt(an * an + ae * ae + vu * vu)
-        out[u] = np.array([x + vn * dt, y + ve * dt, h + vu * dt, v, math.atan2(ae, an),
-                           math.asin(max(-1.0, min(1.0, vu / max(v, 1.0))))])
+        out[u] = air_state((x + vn * dt, y + ve * dt, h + vu * dt), (vn, ve, vu), wind)
     return t, out
 
 
@@ -339,13 +337,7 @@ class LiveReplanner:
     def _replan_and_hand_over(self, job: _Job, wind: tuple[float, float]) -> None:
         from rendezvous.mav.missions.build import timed_mission
         from rendezvous.planner.replan import replan
-        from rendezvous.workflows.replan import (
-            changed_uavs,
-            mixed_plan,
-            node_separation,
-            predict_miss,
-            take_partial,
-        )
+        from rendezvous.workflows.replan import accept_replan, changed_uavs, mixed_plan, node_separation
 
         rec = job.record
         t_meas, states = live_states(self.telemetry, self.boot0, self.home, wind)
@@ -361,12 +353,8 @@ class LiveReplanner:
         rec["latency_s"] = self.latency
         self._say(f"t = {rec['t_s']:.1f} s: replan ({rec['trigger']}): {r.status}, "
                   f"{r.solve_time:.2f} s wall, {r.cpu_time:.2f} s CPU")
-        accept = r.usable
-        if r.partial:
-            form_now, _ = predict_miss(self.plan, t_meas, states)
-            accept = take_partial(self.loop, r.formation_error, form_now,
-                                  self._step is not None and not self._plan_after_step)
-            rec.update(predicted_formation_m=form_now, partial_taken=accept)
+        accept = accept_replan(self.loop, r, self.plan, t_meas, states,
+                               self._step is not None and not self._plan_after_step, rec)
         if not accept or self._stop.is_set():
             return
         changed = changed_uavs(self.plan, r.plan, r.k_start)
@@ -443,4 +431,6 @@ class LiveReplanner:
 
     # -- what it did -------------------------------------------------------------------------------
     def wind_estimates(self) -> list[dict[str, float]]:
-        return [{"t_s": t, "north_mps": n, "east_mps": e, "sigma_mps": s} for t, n, e, s in self.estimates]
+        from rendezvous.workflows.replan import wind_estimates_json
+
+        return wind_estimates_json(self.estimates)

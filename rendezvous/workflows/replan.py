@@ -119,6 +119,17 @@ def _say(o: ReplanLoopOptions, text: str) -> None:
         print(text, file=sys.stderr, flush=True)
 
 
+def air_state(position: tuple[float, float, float], ground: tuple[float, float, float],
+              wind: tuple[float, float], airspeed: float | None = None) -> np.ndarray:
+    """The plan state (x, y, h, V, chi, gamma) of a vehicle at `position` moving at `ground`
+    (north, east, up m/s) in air moving at `wind`: V the speed relative to the air (or the
+    reported `airspeed`), chi and gamma of the air-relative velocity."""
+    vn, ve, vu = ground
+    an, ae = vn - wind[0], ve - wind[1]
+    v = math.sqrt(an * an + ae * ae + vu * vu) if airspeed is None else airspeed
+    return np.array([*position, v, math.atan2(ae, an), math.asin(max(-1.0, min(1.0, vu / max(v, 1.0))))])
+
+
 class _Telemetry:
     """The latest position report of every vehicle, as local states, plus the wind estimator."""
 
@@ -141,14 +152,9 @@ class _Telemetry:
         out, times = {}, []
         for u, m in self.gpi.items():
             x, y, h = self.frame.to_local(m.lat / 1e7, m.lon / 1e7, m.alt / 1000.0)
-            vn, ve, vu = m.vx / 100.0, m.vy / 100.0, -m.vz / 100.0
-            an, ae = vn - wind[0], ve - wind[1]
             hud = self.hud.get(u)
-            v = math.sqrt(an * an + ae * ae + vu * vu)
-            if hud is not None and hud.airspeed > 1.0:
-                v = float(hud.airspeed)
-            out[u] = np.array([x, y, h, v, math.atan2(ae, an),
-                               math.asin(max(-1.0, min(1.0, vu / max(v, 1.0))))])
+            out[u] = air_state((x, y, h), (m.vx / 100.0, m.vy / 100.0, -m.vz / 100.0), wind,
+                               float(hud.airspeed) if hud is not None and hud.airspeed > 1.0 else None)
             times.append(m.time_boot_ms / 1000.0)
         return (min(times) if times else 0.0), out
 
@@ -378,22 +384,15 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
                 replans.append(record)
                 _say(o, f"t = {fleet.t:.1f} s: replan ({trigger}): {r.status}, "
                         f"{r.solve_time:.2f} s wall, {r.cpu_time:.2f} s CPU")
-                accept = r.usable
-                if r.partial:  # safe but short of the formation: flown if it misses by less
-                    form_now, _ = predict_miss(current, t_meas, states)
-                    accept = take_partial(o, r.formation_error, form_now,
-                                          step is not None and not plan_after_step)
-                    record.update(predicted_formation_m=form_now, partial_taken=accept)
-                if not accept:
+                if not accept_replan(o, r, current, t_meas, states,
+                                     step is not None and not plan_after_step, record):
                     continue
                 new_missions = build_missions(r.sub)
                 changed = changed_uavs(current, r.plan, r.k_start)
                 record["vehicles_changed"] = changed
                 pending = (r, new_missions, changed, record)
         log = fleet.flight_log()
-    # the rendezvous item of each UAV's last mission, reached after its last switch
-    for u, t_sw in last_switch.items():
-        log.reached[u] = [e for e in log.reached.get(u, []) if e[0] >= t_sw - 1e-9]
+    keep_reached_after(log, last_switch)  # the rendezvous item of each UAV's last mission
     planned = segments_track(segments, 1.0 / log.rate)
     flight = {"airframe": scenario.sim.airframe, "wind_mps": list(wind0),
               "wind_step": ([o.wind_step[0], list(o.wind_step[1])] if o.wind_step else None),
@@ -404,8 +403,7 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
                            {"total_s": time.perf_counter() - t_wall}, flight, planned)
     report["replans"] = replans
     report["wind_steps"] = [{"t_s": t, "seen_s": seen} for t, seen in steps_seen]
-    report["wind_estimates"] = [{"t_s": t, "north_mps": n, "east_mps": e, "sigma_mps": s}
-                                for t, n, e, s in estimates]
+    report["wind_estimates"] = wind_estimates_json(estimates)
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "report.json", report)
     log.write_csv(out / "flight.csv")
@@ -502,6 +500,31 @@ def take_partial(o: ReplanLoopOptions, formation: float, predicted: float,
     when it is the larger."""
     bar = max(predicted, o.predict_formation) if before_step else predicted
     return formation < o.partial_gain * bar
+
+
+def accept_replan(o: ReplanLoopOptions, r: Any, plan: Plan, t_meas: float,
+                  states: dict[int, np.ndarray], before_step: bool, record: dict[str, Any]) -> bool:
+    """Whether replan `r` is flown instead of `plan`: a usable one always; a partial one (safe,
+    formation short) when it misses by less than the plan flown is predicted to from `states`
+    (`take_partial`; the prediction and the answer go to `record`)."""
+    if not r.partial:
+        return bool(r.usable)
+    form_now, _ = predict_miss(plan, t_meas, states)
+    accept = take_partial(o, r.formation_error, form_now, before_step)
+    record.update(predicted_formation_m=form_now, partial_taken=accept)
+    return accept
+
+
+def wind_estimates_json(estimates: list[tuple[float, float, float, float]]) -> list[dict[str, float]]:
+    """report.json's `wind_estimates` from (t, north, east, sigma) rows."""
+    return [{"t_s": t, "north_mps": n, "east_mps": e, "sigma_mps": s} for t, n, e, s in estimates]
+
+
+def keep_reached_after(log: Any, switched: dict[int, float]) -> None:
+    """Keep in `log.reached` only the events after each UAV's last mission switch (the item
+    numbers before it belong to another mission)."""
+    for u, t_sw in switched.items():
+        log.reached[u] = [e for e in log.reached.get(u, []) if e[0] >= t_sw - 1e-9]
 
 
 def decide(o: ReplanLoopOptions, t: float, last_replan: float, est: Any, plan: Plan,
