@@ -25,6 +25,11 @@ FINE_DT = 0.05  # s
 # speed profile between linear controls overshoots by at most h |du1| / 8).
 BOUND_TOLERANCE = {"altitude": 1.0, "speed": 0.5, "flight_path_angle": 0.02}
 ENERGY_TOLERANCE = 0.005  # m/s^2 over the energy-rate bounds between the nodes
+# the state bounds a repair round tightens at the nodes around a crossing between them (state
+# index, limit name), and by how much beyond the crossing's depth (the airspeed has its midpoint
+# rows instead: `TranscriptionOptions.midpoint_speed`)
+BOUND_REPAIRS = ((2, "altitude"), (5, "flight_path_angle"))
+BOUND_EXTRA = {"altitude": 0.5, "flight_path_angle": 0.005}
 
 
 @dataclass
@@ -198,4 +203,17 @@ def repair_margins(tr: Transcription, check: FineCheck, clearance: Clearance, ex
     if check.energy_over is not None and check.energy_excess > ENERGY_TOLERANCE:
         dips = _interval_dips(check.energy_over, k_of, tr.K)  # (N, K) m/s^2
         changed |= raise_nodes(energy, dips, ENERGY_TOLERANCE, 0.01)
-    return clearance.with_repair(obstacle, pair, energy), changed
+    bound = None
+    for c, key in BOUND_REPAIRS:
+        if check.bound_excess.get(key, 0.0) <= BOUND_TOLERANCE[key]:
+            continue
+        if bound is None:
+            bound = (np.zeros((tr.N, tr.K + 1, 6, 2)) if clearance.bound_repair is None
+                     else clearance.bound_repair.copy())
+        lo, hi = getattr(s.limits, key)
+        x = check.states[..., c]  # (N, M)
+        for side, over in ((0, lo - x), (1, x - hi)):
+            dips = _interval_dips(over, k_of, tr.K)  # (N, K)
+            changed |= raise_nodes(bound[:, :, c, side], dips, BOUND_TOLERANCE[key],
+                                   BOUND_EXTRA[key])
+    return clearance.with_repair(obstacle, pair, energy, bound), changed

@@ -70,7 +70,9 @@ def active_avoidance(problem: ProblemData, options: TranscriptionOptions, nom: N
 
     A node moves at most the trust region's horizontal reach; a pair closes at most twice
     that. Both are capped at `active_reach_cap`: a far constraint that a large step does break
-    shows in the nonlinear check of that step, and the next nominal then brings it in.
+    shows in the nonlinear check of that step, and the next nominal then brings it in. Pairs have
+    no rows at the rendezvous node, where the formation's equalities fix their distance (at least
+    their planned separation, `rendezvous.planner.separation`).
     """
     p = problem
     S = nom.states
@@ -89,6 +91,8 @@ def active_avoidance(problem: ProblemData, options: TranscriptionOptions, nom: N
         i, j = p.pairs[:, 0], p.pairs[:, 1]
         dist = np.linalg.norm(S[i, 1:, :3] - S[j, 1:, :3], axis=-1)
         need = p.pair_need[:, None] + clearance.pair[:, 1:]
-        pairs = np.argwhere(dist - need < pair_reach + 10.0)
+        near = dist - need < pair_reach + 10.0
+        near[:, -1] = False  # the rendezvous node: the formation fixes each pair's distance
+        pairs = np.argwhere(near)
         pairs[:, 1] += 1
     return ActiveSet(obs, pairs)

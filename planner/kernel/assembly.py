@@ -301,8 +301,12 @@ def assemble(static: StaticProgram, problem: ProblemData, layout: VariableLayout
            + np.einsum("nkij,nkj->nki", N0, U[:, :-1]) + np.einsum("nkij,nkj->nki", N1, U[:, 1:]))
     b[bs["dyn"]] = ((lin - d) / ds).ravel()
     # trust region within the state bounds (nodes 1..K)
-    hi = np.minimum(p.state_hi, S[:, 1:] + trust)
-    lo = np.maximum(p.state_lo, S[:, 1:] - trust)
+    state_lo, state_hi = p.state_lo, p.state_hi
+    if clearance.bound_repair is not None:  # margins the fine grid asked for between the nodes
+        state_lo = state_lo + clearance.bound_repair[:, 1:, :, 0]
+        state_hi = state_hi - clearance.bound_repair[:, 1:, :, 1]
+    hi = np.minimum(state_hi, S[:, 1:] + trust)
+    lo = np.maximum(state_lo, S[:, 1:] - trust)
     lo = np.minimum(lo, hi)  # a nominal outside the bounds: the bound wins
     b[bs["s_hi"]] = (hi / ds).ravel()
     b[bs["s_lo"]] = (-lo / ds).ravel()
@@ -339,6 +343,13 @@ def assemble(static: StaticProgram, problem: ProblemData, layout: VariableLayout
         rel = S[i, k, :3] - S[j, k, :3]
         dist = np.linalg.norm(rel, axis=-1)
         n = rel / np.maximum(dist, 1e-9)[:, None]
+        if options.end_direction_nodes > 0:
+            # near the rendezvous, along the direction the formation ends the pair at: any unit
+            # vector gives a conservative half-space, and this one holds with equality there
+            end = p.pair_end_dir[pi]
+            late = (k > p.K - 1 - options.end_direction_nodes) & (
+                np.einsum("mc,mc->m", n, end) > options.end_direction_cos)
+            n = np.where(late[:, None], end, n)
         need = p.pair_need[pi] + clearance.pair[pi, k]
         r = base + np.arange(len(pair_act))
         for c in range(3):

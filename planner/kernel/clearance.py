@@ -1,6 +1,6 @@
-"""The clearance asked of each node beyond the obstacle radius, the pair's separation and the
-energy-rate band: chord margins (how the path may dip between nodes, from the nominal) plus what
-the fine-grid repair added.
+"""The clearance asked of each node beyond the obstacle radius, the pair's separation, the
+energy-rate band and the state bounds: chord margins (how the path may dip between nodes, from the
+nominal) plus what the fine-grid repair added.
 
 `Clearance` is immutable: `refresh_margins` and the fine check's repair return a new one, which
 the caller passes on to the next step.
@@ -29,6 +29,9 @@ class Clearance:
     energy_repair: np.ndarray  # (N, K+1) m/s^2 taken off both ends of the energy-rate band
     energy_chord: np.ndarray  # (N, K+1) the same, for how g sin(gamma) bends between nodes
     chord_set: bool = False
+    # (N, K+1, 6, 2) taken off each state's (lower, upper) bound at each node, where the fine grid
+    # found the state beyond its bound between the nodes (altitude, flight-path angle); None: none
+    bound_repair: np.ndarray | None = None
 
     @classmethod
     def zeros(cls, n: int, k1: int, n_obs: int, n_pairs: int) -> Clearance:
@@ -56,8 +59,11 @@ class Clearance:
         return replace(self, obstacle_chord=obstacle, pair_chord=pair, energy_chord=energy,
                        chord_set=True)
 
-    def with_repair(self, obstacle: np.ndarray, pair: np.ndarray, energy: np.ndarray) -> Clearance:
-        return replace(self, obstacle_repair=obstacle, pair_repair=pair, energy_repair=energy)
+    def with_repair(self, obstacle: np.ndarray, pair: np.ndarray, energy: np.ndarray,
+                    bound: np.ndarray | None = None) -> Clearance:
+        """New repair margins (`bound`: the state-bound margins; None keeps the current ones)."""
+        return replace(self, obstacle_repair=obstacle, pair_repair=pair, energy_repair=energy,
+                       bound_repair=self.bound_repair if bound is None else bound)
 
 
 def _ground_velocity(S: np.ndarray, wind: np.ndarray | None) -> np.ndarray:

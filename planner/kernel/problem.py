@@ -26,6 +26,8 @@ class ProblemData:
     s0: np.ndarray  # (N, 6) initial states
     pairs: np.ndarray  # (P, 2) UAV index pairs i < j
     pair_need: np.ndarray  # (P,) planned separation of each pair
+    pair_end_dir: np.ndarray  # (P, 3) unit vector of each pair's formation offset (i minus j):
+    # their relative position at the rendezvous, fixed by the formation
     obs_center: np.ndarray  # (O, 2)
     obs_radius: np.ndarray  # (O,) radius grown by the scenario's tracking margin
     energy: EnergyRateLimits | None  # the energy-rate band, None without one
@@ -63,6 +65,10 @@ def problem_data(scenario: Scenario, points: tuple[int, ...],
     pairs = np.array([(i, j) for i in range(n) for j in range(i + 1, n)],
                      dtype=np.int64).reshape(-1, 2)
     sep = required_separation(s, points)
+    offs = np.asarray(s.formation.offsets, dtype=float)[list(points)]
+    offs = np.column_stack([offs[:, :2], offs[:, 2] if offs.shape[1] > 2 else np.zeros(n)])
+    end_rel = offs[pairs[:, 0]] - offs[pairs[:, 1]]
+    end_dir = end_rel / np.maximum(np.linalg.norm(end_rel, axis=-1), 1e-9)[:, None]
     lim = s.limits
     lo_v, hi_v = lim.planning_speed
     state_lo = np.array([lim.x[0], lim.y[0], lim.altitude[0], lo_v, -np.inf, lim.flight_path_angle[0]])
@@ -78,7 +84,7 @@ def problem_data(scenario: Scenario, points: tuple[int, ...],
         t=t,
         wind=np.array(s.wind, dtype=float) if any(s.wind) else None,
         s0=np.array([u.state for u in s.uavs]),
-        pairs=pairs, pair_need=sep[pairs[:, 0], pairs[:, 1]],
+        pairs=pairs, pair_need=sep[pairs[:, 0], pairs[:, 1]], pair_end_dir=end_dir,
         obs_center=np.array([o.center for o in s.obstacles], dtype=float).reshape(-1, 2),
         # every obstacle grows by the scenario's tracking margin
         obs_radius=np.array([o.radius for o in s.obstacles], dtype=float) + lim.obstacle_margin,

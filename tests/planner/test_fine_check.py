@@ -4,6 +4,7 @@ as new margins, the ones passed left as they were."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from rendezvous.planner.fine_check import fine_check, repair_margins
 from rendezvous.planner.plan_info import FineCheckSummary
 from rendezvous.planner.scp import ScpOptions, solve_scp
@@ -41,3 +42,33 @@ def test_a_plan_that_holds_between_the_nodes_needs_no_repair(case):
                                        "min_separation_m", "separation_at", "separation_shortfall_m",
                                        "min_clearance_m", "clearance_at", "bound_excess",
                                        "energy_excess"]
+
+
+def test_a_state_beyond_its_bound_between_the_nodes_tightens_that_bound_at_its_nodes(case):
+    from dataclasses import replace
+
+    from rendezvous.planner.transcription import Transcription
+
+    s, tr, nom = case(n=2)
+    res = solve_scp(tr, nom, ScpOptions())
+    check = fine_check(s, tr.points, res.nominal.states, res.nominal.controls)
+    top = float(check.states[..., 2].max())
+    # the same plan under a ceiling 3 m below its highest point on the grid
+    low = replace(s, limits=replace(s.limits, altitude=(s.limits.altitude[0], top - 3.0)))
+    tr2 = Transcription(low, tr.points, tr.options, tr.course_turns)
+    check2 = fine_check(low, tr.points, res.nominal.states, res.nominal.controls)
+    assert check2.bound_excess["altitude"] == pytest.approx(3.0)
+    raised, changed = repair_margins(tr2, check2, tr2.no_clearance)
+    assert changed and tr2.no_clearance.bound_repair is None
+    ceiling = raised.bound_repair[:, :, 2, 1]  # (N, K+1): taken off the altitude ceiling
+    over = check2.states[..., 2] - (top - 3.0)  # (N, M)
+    k_of = np.clip(np.searchsorted(tr2.t, check2.t, side="right") - 1, 0, tr2.K - 1)
+    for i in range(tr2.N):
+        crossed = set(k_of[over[i] > 1.0])  # intervals above the ceiling by more than 1 m
+        nodes = ({int(k) for k in crossed} | {int(k) + 1 for k in crossed}) - {0}
+        assert set(np.flatnonzero(ceiling[i] > 0.0).tolist()) == nodes  # there, and only there
+        for k in crossed:
+            depth = over[i][k_of == k].max()
+            assert ceiling[i, k + 1] >= depth  # by the dip, at least
+    assert np.all(raised.bound_repair[..., [0, 1, 3, 4], :] == 0.0)  # only the altitude's
+    assert np.all(raised.bound_repair[:, 0] == 0.0)  # the initial state is fixed

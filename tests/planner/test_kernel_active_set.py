@@ -13,8 +13,10 @@ TRUST = np.array([50.0, 50.0, 5.0, 1.0, 0.1, 0.05])
 def test_without_the_active_set_every_row_is_kept(case):
     s, tr, nom = case(n=4, active_set=False)
     act = tr.active_avoidance(nom, TRUST)
-    assert act.counts == (tr.N * tr.K * tr.n_obs, len(tr.pairs) * tr.K)
+    # the rendezvous node has no separation rows: the formation fixes every pair's distance there
+    assert act.counts == (tr.N * tr.K * tr.n_obs, len(tr.pairs) * (tr.K - 1))
     assert set(act.obstacles[:, 1]) == set(range(1, tr.K1))  # node 0 is fixed: never a row
+    assert set(act.pairs[:, 1]) == set(range(1, tr.K))
 
 
 def test_a_small_trust_region_keeps_only_reachable_rows(case):

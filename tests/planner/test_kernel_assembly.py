@@ -4,6 +4,7 @@ only on their arguments, the sparsity pattern following the active set."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from rendezvous.planner.kernel.assembly import assemble
 from rendezvous.planner.kernel.options import ALL_AVOIDANCE, NO_AVOIDANCE
 
@@ -96,3 +97,69 @@ def test_the_midpoint_speed_rows_hold_the_airspeed_between_the_nodes(case):
     lo, hi = s.limits.planning_speed
     np.testing.assert_allclose(prog.b[rows["v_mid_hi"]] * ds3, hi)
     np.testing.assert_allclose(-prog.b[rows["v_mid_lo"]] * ds3, lo)
+
+
+def _pair_row(tr, prog, act, pair: int, node: int) -> np.ndarray:  # noqa: ANN001
+    """The (x, y, h) coefficients of UAV i's position in the separation row of (pair, node)."""
+    at = np.flatnonzero((act.pairs[:, 0] == pair) & (act.pairs[:, 1] == node))[0]
+    row = tr.static_rows + act.counts[0] + at
+    i = tr.pairs[pair, 0]
+    A = prog.A.tocsr()
+    return -np.array([A[row, tr.iS[i, node, c]] / tr.ds[c] for c in range(3)])
+
+
+def test_the_last_separation_rows_follow_the_formation_where_the_pair_ends(case):
+    s, tr, nom = case(n=3, active_set=False)
+    end = tr.problem.pair_end_dir
+    offs = s.formation.offsets[list(tr.points)]
+    np.testing.assert_allclose(end[0, :2] * np.linalg.norm(offs[0, :2] - offs[1, :2]),
+                               offs[0, :2] - offs[1, :2], atol=1e-9)
+    K = tr.K
+    near = nom.copy()
+    rot = np.array([[np.cos(0.3), -np.sin(0.3)], [np.sin(0.3), np.cos(0.3)]])
+    for k in (K - 2, K - 1):  # pair 0 about 17 degrees off its formation direction
+        near.states[0, k, :2] = near.states[1, k, :2] + 150.0 * rot @ end[0, :2]
+        near.states[0, k, 2] = near.states[1, k, 2]
+    act = tr.active_avoidance(near, TRUST)
+    prog = tr.program(near, TRUST, ALL_AVOIDANCE, active=act)
+    # the last node before the rendezvous: along the formation (a conservative half-space that
+    # holds with equality at the formation's own distance)
+    np.testing.assert_allclose(_pair_row(tr, prog, act, 0, K - 1), end[0], atol=1e-9)
+    # earlier: along the nominal, as everywhere else
+    rel = near.states[0, K - 2, :3] - near.states[1, K - 2, :3]
+    np.testing.assert_allclose(_pair_row(tr, prog, act, 0, K - 2), rel / np.linalg.norm(rel),
+                               atol=1e-9)
+    # a nominal more than 60 degrees off keeps its own direction
+    far = near.copy()
+    far.states[0, K - 1, :2] = far.states[1, K - 1, :2] + 150.0 * np.array([-end[0, 1], end[0, 0]])
+    prog = tr.program(far, TRUST, ALL_AVOIDANCE, active=act)
+    rel = far.states[0, K - 1, :3] - far.states[1, K - 1, :3]
+    np.testing.assert_allclose(_pair_row(tr, prog, act, 0, K - 1), rel / np.linalg.norm(rel),
+                               atol=1e-9)
+    # switched off: the nominal's direction at every node
+    s2, tr2, _ = case(n=3, active_set=False, end_direction_nodes=0)
+    prog = tr2.program(near, TRUST, ALL_AVOIDANCE, active=act)
+    rel = near.states[0, K - 1, :3] - near.states[1, K - 1, :3]
+    np.testing.assert_allclose(_pair_row(tr2, prog, act, 0, K - 1), rel / np.linalg.norm(rel),
+                               atol=1e-9)
+
+
+def test_bound_repairs_tighten_the_state_bounds_at_their_nodes(case):
+    s, tr, nom = case(n=2)
+    clr = tr.no_clearance
+    bound = np.zeros((tr.N, tr.K1, 6, 2))
+    bound[1, 5, 2, 1] = 7.0  # 7 m off UAV 2's altitude ceiling at node 5
+    bound[0, 3, 5, 0] = 0.01  # 0.01 rad off UAV 1's lowest flight-path angle at node 3
+    wide = np.array([1e4, 1e4, 1e4, 100.0, 10.0, 10.0])
+    plain = tr.program(nom, wide, NO_AVOIDANCE, clearance=clr)
+    tight = tr.program(nom, wide, NO_AVOIDANCE,
+                       clearance=clr.with_repair(clr.obstacle_repair, clr.pair_repair,
+                                                 clr.energy_repair, bound))
+    hi0 = plain.b[tr.b_slices["s_hi"]].reshape(tr.N, tr.K, 6) * tr.ds
+    hi1 = tight.b[tr.b_slices["s_hi"]].reshape(tr.N, tr.K, 6) * tr.ds
+    lo0 = -plain.b[tr.b_slices["s_lo"]].reshape(tr.N, tr.K, 6) * tr.ds
+    lo1 = -tight.b[tr.b_slices["s_lo"]].reshape(tr.N, tr.K, 6) * tr.ds
+    dhi, dlo = hi0 - hi1, lo1 - lo0
+    assert dhi[1, 4, 2] == pytest.approx(7.0) and dlo[0, 2, 5] == pytest.approx(0.01)
+    dhi[1, 4, 2] = dlo[0, 2, 5] = 0.0
+    assert np.allclose(dhi, 0.0) and np.allclose(dlo, 0.0)  # nowhere else
