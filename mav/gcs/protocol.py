@@ -33,7 +33,8 @@ HEARTBEAT (MAV_TYPE_GCS) once a second so that vehicles listening on UDP learn o
   after the last one it sent, so a delayed duplicate of an earlier request sets it back.
 - clear: MISSION_CLEAR_ALL -> MISSION_ACK; set current: MAV_CMD_DO_SET_MISSION_CURRENT, or the
   MISSION_SET_CURRENT message if the command is unsupported.
-- commands: COMMAND_LONG with retries (confirmation counted up) until COMMAND_ACK.
+- commands: COMMAND_LONG with retries (confirmation counted up) until COMMAND_ACK; only stale
+  acks of the same command are dropped first (others belong to whoever else commands the vehicle).
 Timeouts and retries: `rendezvous.mav.gcs.transfer.TransferTiming` (the specification's, with adaptive early
 re-sends). Discovery: `wait_heartbeat` with a timeout, filtered on system id.
 
@@ -153,12 +154,15 @@ class Channel:
         with self._cond:
             return self._cond.wait_for(predicate, timeout)
 
-    def clear(self, types: frozenset[str] | set[str] | None = None) -> None:
+    def clear(self, types: frozenset[str] | set[str] | None = None,
+              match: Callable[[Any], bool] | None = None) -> None:
+        """Drop the queued messages of `types` (all: None) that satisfy `match` (all: None)."""
         with self._cond:
-            if types is None:
+            if types is None and match is None:
                 self._inbox.clear()
             else:
-                kept = [m for m in self._inbox if m.get_type() not in types]
+                kept = [m for m in self._inbox
+                        if not ((types is None or m.get_type() in types) and (match is None or match(m)))]
                 self._inbox.clear()
                 self._inbox.extend(kept)
 
@@ -623,7 +627,9 @@ class MissionClient:
         sysid, compid = self._targets()
         spec = self.timing.timeout if timeout is None else timeout
         budget = spec * (self.timing.retries + 1)
-        self.ch.clear(frozenset({"COMMAND_ACK"}))
+        # stale acks of this command only: another sender's (the supervisor's DO_CHANGE_SPEED on
+        # the same vehicle) are theirs to count
+        self.ch.clear(frozenset({"COMMAND_ACK"}), lambda m: int(m.command) == command)
         confirmation = 0
         first = last_sent = self.clock()
         self._send(self._ml.MAVLink_command_long_message(sysid, compid, command, confirmation, *p))

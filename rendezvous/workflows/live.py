@@ -527,6 +527,7 @@ def _run(scenario: Scenario, vehicles: list[Any], fleet: _Fleet, o: LiveOptions,
     seqs = {u: m.rendezvous_seq for u, m in missions.items()}
     report = flight_report(plan, log, ver, scenario.separation, seqs, wall, flight, planned)
     if replanner is not None:
+        report.update(replanner.write_outputs(tmp))  # replans/: each hand-over's and the final plan
         report["replans"] = replanner.records
         report["wind_estimates"] = replanner.wind_estimates()
     log.write_csv(tmp / "flight.csv")

@@ -26,11 +26,18 @@ supervisor, `step(now)` several times a second:
    ahead (`rendezvous.mav.gcs.upload.UploadJob.switch_to`: DO_SET_MISSION_CURRENT; the aircraft
    stays in AUTO). A vehicle whose upload or switch failed is given its old mission back (switched
    to its first node still ahead); the others keep their new ones if the mixed plan keeps the
-   separation at its nodes, else they go back to their old ones too;
+   separation at its nodes, else they go back to their old ones too (the in-process loop's rule,
+   `rendezvous.workflows.replan.handover_outcome`). An error part way through (after some uploads)
+   is recorded in the replan's entry (`error`) and nothing more is uploaded: each vehicle is taken
+   to fly the mission of its last verified upload (`vehicles_updated`: those on their new ones),
+   and the plan flown mixes their new trajectories with the others' old ones;
 5. back in the loop (`step`), the plan flown becomes the supervisor's reference and each UAV's
-   mission its new one; `records` has every replan (time, trigger, wind estimate, objective,
-   solve time, vehicles updated, hand-over times) for report.json, `segments` the plans flown
-   from each hand-over for the report's planned track.
+   mission the one its vehicle holds; `records` has every replan (time, trigger, wind estimate,
+   objective, solve time, vehicles updated, hand-over times) for report.json, `segments` the
+   plans flown from each hand-over for the report's planned track, `handovers` the plan flown
+   after each hand-over and the missions it sent (`write_outputs`: `replans/` of the run's
+   folder). Supervised, the replan starts from the states predicted to the hand-over node: its
+   entry's `t_measured_s` is when they were measured, `states_predicted_to_s` that node's time.
 """
 
 from __future__ import annotations
@@ -39,6 +46,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -70,13 +78,28 @@ class LiveReplanOptions:
 @dataclass
 class _Job:
     record: dict[str, Any]
+    number: int  # 1-based: its entry in `records`
     result: Any = None  # ReplanResult
-    missions: dict[int, Any] = field(default_factory=dict)
+    missions: dict[int, Any] = field(default_factory=dict)  # UAV id -> its new (spliced) mission
     taken: list[int] = field(default_factory=list)
     refused: list[int] = field(default_factory=list)
     reverted: list[int] = field(default_factory=list)
     plan: Plan | None = None  # the plan flown after this job (None: unchanged)
     switched: dict[int, float] = field(default_factory=dict)  # UAV id -> vehicle time of its upload
+    # UAV id -> the mission the vehicle holds after this job's last verified upload to it (its new
+    # one or its old one given back): what it flies, whatever happens after
+    holds: dict[int, Any] = field(default_factory=dict)
+    handed_over: bool = False  # uploads were made
+
+
+@dataclass(frozen=True)
+class Handover:
+    """One hand-over of a live replan, for the output folder (`replans/replan-NN/`)."""
+
+    number: int  # 1-based: the replan's entry in `records` (report.json's `replans`)
+    plan: Plan  # the whole flight as flown from the hand-over on
+    missions: dict[int, Any]  # UAV id -> the new mission sent (`TimedMission`)
+    taken: tuple[int, ...]  # the UAVs flying their new missions
 
 
 def live_states(telemetry: dict[int, Any], boot0: dict[int, float], home: Any,
@@ -209,6 +232,7 @@ class LiveReplanner:
         self.switched_at: dict[int, float] = {}  # UAV id -> vehicle time of its last switch
         self.partial_flown = False
         self.last_reports: list[Any] = []  # the upload reports of the last hand-over
+        self.handovers: list[Handover] = []  # every hand-over made, for the output folder
         self._lock = threading.Lock()
         self.estimator = FleetWindEstimator(WindOptions(window=self.loop.wind_window,
                                                         wind_message_sigma=self.o.wind_message_sigma))
@@ -246,12 +270,18 @@ class LiveReplanner:
                     job.record["error"] = "still running at the end of the flight"
                 self.records = [dict(r) for r in self.records]
                 self.switched_at = dict(self.switched_at)
+                self.handovers = list(self.handovers)
                 self._worker = self._job = None
             else:
                 self._finish()
         for ch, tap in self._taps:
             if tap in ch.taps:
                 ch.taps.remove(tap)
+
+    @property
+    def busy(self) -> bool:
+        """A replan or hand-over is in progress (or finished and not yet applied by `step`)."""
+        return self._worker is not None
 
     def _say(self, text: str) -> None:
         if not self.quiet:
@@ -292,52 +322,101 @@ class LiveReplanner:
         if trigger is None:
             return
         self._last_replan = t
-        job = _Job(record={"t_s": t, "trigger": trigger, "wind_estimate": est.to_json(), "status": "running",
-                           "solve_time_s": None, "vehicles_updated": [], "vehicles_refused": []})
+        self.start(trigger, est.vector, est.to_json(), t=t)
+
+    def start(self, trigger: str, wind: tuple[float, float], estimate: dict[str, Any] | None = None,
+              result: Any = None, t: float | None = None) -> dict[str, Any]:
+        """Start a replan in the worker thread now (what `step` does once the rule triggers): in
+        `wind`, or only the hand-over of `result` (a `ReplanResult` already made). Its record
+        (appended to `records`) is returned; `step` or `close` applies what it did."""
+        if self._worker is not None:
+            raise RuntimeError("a replan is still in progress")
+        t = self.t_now(time.monotonic()) if t is None else t
+        job = _Job(record={"t_s": t, "trigger": trigger, "wind_estimate": estimate, "status": "running",
+                           "solve_time_s": None, "vehicles_updated": [], "vehicles_refused": []},
+                   number=len(self.records) + 1)
         self.records.append(job.record)
         self._job = job
-        self._worker = threading.Thread(target=self._work, args=(job, est.vector), name="live replan",
+        self._worker = threading.Thread(target=self._work, args=(job, wind, result), name="live replan",
                                         daemon=True)
         self._worker.start()
+        return job.record
 
     def _finish(self) -> None:
+        """Apply a finished job (in the loop's thread): each UAV's mission and switch time follow
+        what its vehicle holds; the plan flown (and the supervisor's reference) the job's plan.
+        What goes wrong applying the plan is recorded in the job's entry; the flight goes on."""
         job, self._job, self._worker = self._job, None, None
         if job is None:
             return
         self.switched_at.update(job.switched)
+        for u, m in job.holds.items():  # what each vehicle holds after its last verified upload
+            if m is not self.missions[u]:
+                self.missions[u] = m
+                self.offsets[u] = job.result.t_start
         if job.plan is None:
             return
-        r = job.result
-        self.plan = job.plan
-        self.partial_flown = bool(r.partial)
-        self._plan_after_step = True
-        from rendezvous.workflows.replan import mixed_plan, shifted_plan
+        try:
+            from rendezvous.workflows.replan import mixed_plan, segments_track, shifted_plan
 
-        self.segments.append((r.t_start, mixed_plan(shifted_plan(job.plan, r.t_start, r.sub), r.sub,
-                                                    job.refused + job.reverted)))
-        for u in job.taken:
-            self.missions[u] = job.missions[u]
-            self.offsets[u] = r.t_start
-        if self.supervisor is not None:
-            from rendezvous.workflows.replan import segments_track
-
-            self.supervisor.follow(self.plan, segments_track(self.segments, 0.1))
+            r = job.result
+            segment = mixed_plan(shifted_plan(job.plan, r.t_start, r.sub), r.sub, job.refused + job.reverted)
+            self.plan, self.segments = job.plan, [*self.segments, (r.t_start, segment)]
+            self.partial_flown = bool(r.partial)
+            self._plan_after_step = True
+            if self.supervisor is not None:
+                self.supervisor.follow(self.plan, segments_track(self.segments, 0.1))
+        except Exception as exc:  # noqa: BLE001 - recorded; the vehicles fly what they hold
+            what = f"applying the hand-over: {type(exc).__name__}: {exc}"
+            job.record["error"] = f"{job.record['error']}; {what}" if job.record.get("error") else what
 
     # -- the worker --------------------------------------------------------------------------------
-    def _work(self, job: _Job, wind: tuple[float, float]) -> None:
+    def _work(self, job: _Job, wind: tuple[float, float], result: Any = None) -> None:
         rec = job.record
         try:
-            self._replan_and_hand_over(job, wind)
+            r = result if result is not None else self._replan(job, wind)
+            if r is not None:
+                if result is not None:
+                    job.result = r
+                    rec.update(r.summary(), latency_s=self.latency)
+                self._hand_over_replan(job, r)
         except Exception as exc:  # noqa: BLE001 - recorded; the fleet keeps flying what it has
             rec["error"] = f"{type(exc).__name__}: {exc}"
+            self._after_error(job)
+        finally:
             if rec.get("status") == "running":
                 rec["status"] = "error"
-            job.plan = None
+            if job.handed_over:
+                self.handovers.append(Handover(number=job.number,
+                                               plan=job.plan if job.plan is not None else self.plan,
+                                               missions=dict(job.missions), taken=tuple(job.taken)))
 
-    def _replan_and_hand_over(self, job: _Job, wind: tuple[float, float]) -> None:
-        from rendezvous.mav.missions.build import timed_mission
+    def _after_error(self, job: _Job) -> None:
+        """After an error part way through: each vehicle is taken to fly what it holds (its last
+        verified upload), and the plan flown mixes the new trajectories of those holding their new
+        missions with the old ones of the others; nothing more is uploaded."""
+        rec = job.record
+        new = [u for u, m in job.holds.items() if m is job.missions.get(u)]
+        offered = list(job.missions) if job.handed_over else []
+        job.taken, job.refused, job.reverted = new, [u for u in offered if u not in new], []
+        job.plan = None
+        if job.result is None or not job.handed_over:
+            return
+        rec.update(vehicles_updated=list(new), vehicles_refused=list(job.refused))
+        rec.pop("vehicles_reverted", None)
+        if not new:
+            return
+        try:
+            from rendezvous.workflows.replan import mixed_plan
+
+            job.plan = mixed_plan(self.plan, job.result.plan, job.refused)
+        except Exception as exc:  # noqa: BLE001 - the missions and switch times still follow the vehicles
+            rec["error"] += f"; the plan flown after it: {type(exc).__name__}: {exc}"
+
+    def _replan(self, job: _Job, wind: tuple[float, float]) -> Any:
+        """The replan from the vehicles' states (None: not to be flown)."""
         from rendezvous.planner.replan import replan
-        from rendezvous.workflows.replan import accept_replan, changed_uavs, mixed_plan, node_separation
+        from rendezvous.workflows.replan import accept_replan
 
         rec = job.record
         t_meas, states = live_states(self.telemetry, self.boot0, self.home, wind)
@@ -350,13 +429,25 @@ class LiveReplanner:
             r = replan(self.plan, t_meas, states, wind, self.ropts)
         job.result = r
         rec.update(r.summary())
+        # supervised, the replan starts from the states predicted to the hand-over node: its own
+        # t_measured is that node's time; the states were measured at t_meas
+        rec["t_measured_s"] = t_meas
+        rec["states_predicted_to_s"] = r.t_measured
+        rec["states_predicted_by"] = "supervisor" if self.supervisor is not None else "planner"
         rec["latency_s"] = self.latency
         self._say(f"t = {rec['t_s']:.1f} s: replan ({rec['trigger']}): {r.status}, "
                   f"{r.solve_time:.2f} s wall, {r.cpu_time:.2f} s CPU")
         accept = accept_replan(self.loop, r, self.plan, t_meas, states,
                                self._step is not None and not self._plan_after_step, rec)
-        if not accept or self._stop.is_set():
-            return
+        return r if accept and not self._stop.is_set() else None
+
+    def _hand_over_replan(self, job: _Job, r: Any) -> None:
+        """Build, splice, upload and switch the changed UAVs' missions of replan `r`, then the
+        outcome (`rendezvous.workflows.replan.handover_outcome`)."""
+        from rendezvous.mav.missions.build import timed_mission
+        from rendezvous.workflows.replan import changed_uavs, handover_outcome
+
+        rec = job.record
         changed = changed_uavs(self.plan, r.plan, r.k_start)
         rec["vehicles_changed"] = changed
         if not changed:
@@ -376,35 +467,27 @@ class LiveReplanner:
         rec["handover_wall_s"] = time.perf_counter() - t_h
         rec["switched_to"] = {str(u): rep.extra.get("switched_to") for u, rep in reports.items()}
         rec["handover_errors"] = {str(u): e for u, e in errors.items() if e}
-        job.refused = [u for u in changed if errors[u]]
-        job.taken = [u for u in changed if not errors[u]]
-        # a vehicle whose new mission did not verify kept its old list (the autopilot keeps it
-        # until a new one is complete); one verified but not switched has the new one: it gets
-        # its old mission back
-        back_to_old = [u for u in job.refused if reports[u].verified]
-        if back_to_old:
-            back = self._hand_over({u: (self.missions[u], self.offsets[u], None) for u in back_to_old}, job)
-            if any(back.values()):
-                rec["restore_errors"] = {str(u): e for u, e in back.items() if e}
-        mixed = mixed_plan(self.plan, r.plan, job.refused)
-        sep = node_separation(mixed, r.k_start)
-        rec.update(vehicles_refused=job.refused, mixed_separation_m=sep)
-        if job.refused and sep < self.plan.scenario.separation:
-            back = self._hand_over({u: (self.missions[u], self.offsets[u], None) for u in job.taken}, job)
-            if any(back.values()):
-                rec.setdefault("restore_errors", {}).update({str(u): e for u, e in back.items() if e})
-            job.reverted, job.taken = job.taken, []
-            rec.update(vehicles_updated=[], vehicles_reverted=job.reverted)
-            return
-        rec["vehicles_updated"] = job.taken
-        job.plan = mixed
+
+        def restore(uavs: list[int]) -> dict[int, str]:
+            # a vehicle whose new mission did not verify kept its old list (the autopilot keeps it
+            # until a new one is complete); one that holds the new one gets its old one back
+            back = [u for u in uavs if job.holds.get(u) is job.missions[u]]
+            if not back:
+                return {}
+            return self._hand_over({u: (self.missions[u], self.offsets[u], None) for u in back}, job)
+
+        outcome = handover_outcome(self.plan, r.plan, r.k_start, {u: not errors[u] for u in changed},
+                                   self.plan.scenario.separation, restore, rec)
+        job.taken, job.refused, job.reverted, job.plan = (outcome.taken, outcome.refused, outcome.reverted,
+                                                          outcome.plan)
 
     def _hand_over(self, missions: dict[int, tuple[Any, float, int | None]], job: _Job) -> dict[int, str]:
         """Upload each UAV's (mission, its time 0, cut) on the run's links, verified. A vehicle
         whose current item is before `cut` (a `spliced` mission) flies on into the new part by
         itself; any other (or with cut None) is switched to its first NAV node still `margin` s
         ahead (or its first item of any kind still ahead). The vehicle time of each upload goes
-        to `job.switched`. UAV id -> "" or what went wrong."""
+        to `job.switched`, the mission each vehicle then holds (verified) to `job.holds`.
+        UAV id -> "" or what went wrong."""
         from rendezvous.mav.gcs.upload import Missions, UploadJob, upload_all
 
         def item_ahead(u: int, mission: Any, t0: float, cut: int | None) -> Any:
@@ -425,11 +508,38 @@ class LiveReplanner:
         jobs = [UploadJob(self.vehicles[u], lambda _ap, items=m.items: Missions(list(items)),
                           switch_to=item_ahead(u, m, t0, cut))
                 for u, (m, t0, cut) in missions.items()]
+        job.handed_over = True
         reports = upload_all(jobs, attempts=2, links=self.links)
+        for rep in reports:
+            if rep.verified:
+                job.holds[rep.uav] = missions[rep.uav][0]
         self.last_reports = reports
         return {r.uav: "" if r.ok else f"{r.stage}: {r.error}" for r in reports}
 
     # -- what it did -------------------------------------------------------------------------------
+    def write_outputs(self, out: Path) -> dict[str, Any]:
+        """Write into `out` (the run's folder) `replans/replan-NN/` for every hand-over made
+        (NN: its entry in `records`, from 01): `plan.json`, the whole flight as flown from the
+        hand-over on, and `missions/`, the missions sent (QGroundControl .plan, as the run's own
+        `missions/`); and `replans/final/`: `plan.json`, the plan flown at the end, and
+        `missions/`, every UAV's mission at the end. Each record with a hand-over gets its folder
+        as `output_dir`; returns {"final_plan": path} (paths relative to `out`)."""
+        from rendezvous.planner.plan_io import save_plan
+        from rendezvous.workflows.export import write_missions
+
+        for h in self.handovers:
+            rel = f"replans/replan-{h.number:02d}"
+            (out / rel).mkdir(parents=True, exist_ok=True)
+            save_plan(h.plan, out / rel / "plan.json")
+            write_missions(h.plan, h.missions, out / rel / "missions", "qgc")
+            if 0 < h.number <= len(self.records):
+                self.records[h.number - 1]["output_dir"] = rel
+        final = out / "replans" / "final"
+        final.mkdir(parents=True, exist_ok=True)
+        save_plan(self.plan, final / "plan.json")
+        write_missions(self.plan, self.missions, final / "missions", "qgc")
+        return {"final_plan": "replans/final/plan.json"}
+
     def wind_estimates(self) -> list[dict[str, float]]:
         from rendezvous.workflows.replan import wind_estimates_json
 

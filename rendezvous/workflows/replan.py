@@ -26,11 +26,12 @@ hand over the changed missions, report every replan.
    in-process through the vehicle's Python API (`hand_over`). A vehicle that does not take its
    new mission (`refuse` lists such vehicles, for tests) keeps its old one; the others keep their
    new ones if the mixed plan still holds the separation at its nodes, and otherwise go back to
-   their old missions from the same node (the old plan was separated). Recorded in the replan's
-   entry. A "partial" replan (safe, formation short) is flown when it misses the formation by
-   less than `partial_gain` times what the current plan is predicted to (a plan made before a
-   detected step of the air: at least `predict_formation`; `take_partial`), and is replanned
-   again `min_interval` later.
+   their old missions from the same node (the old plan was separated): `handover_outcome`, which
+   the live loop (`rendezvous.workflows.live_replan`) shares. Recorded in the replan's entry. A
+   "partial" replan (safe, formation short) is flown when it misses the formation by less than
+   `partial_gain` times what the current plan is predicted to (a plan made before a detected
+   step of the air: at least `predict_formation`; `take_partial`), and is replanned again
+   `min_interval` later.
 5. flies to the rendezvous time plus `verify.margin_after`, and writes report.json (the flight
    report of `rendezvous.sim.report` against the plan as last replanned, plus `replans`: time,
    trigger, wind estimate, objective, solve time, vehicles updated), flight.csv, flight.png and
@@ -42,6 +43,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -209,6 +211,50 @@ def mixed_plan(old: Plan, new: Plan, keep: list[int]) -> Plan:
                 iterations=new.iterations, timing=new.timing, info=new.info)
 
 
+@dataclass
+class HandoverOutcome:
+    """What a hand-over left the changed UAVs flying (`handover_outcome`)."""
+
+    taken: list[int]  # flying their new missions
+    refused: list[int]  # on their old missions: they did not take the new one
+    reverted: list[int]  # took the new one, given the old one back (the mixed plan not separated)
+    plan: Plan | None  # the plan flown from now on (the refused UAVs' old trajectories); None: unchanged
+    separation: float  # m: the mixed plan's smallest distance at its nodes from the hand-over node
+
+
+def handover_outcome(old: Plan, new: Plan, k_start: int, ok: dict[int, bool], separation: float,
+                     restore: Callable[[list[int]], dict[int, str]],
+                     record: dict[str, Any]) -> HandoverOutcome:
+    """The outcome of a hand-over of `new` (from node `k_start` on) to the UAVs in `ok` (UAV id ->
+    whether it took its new mission), the others flying `old`, and the missions given back.
+
+    A UAV that did not take its new mission flies its old one (`restore(uavs)` is asked to give
+    it back to those that need it; it answers UAV id -> "" or what went wrong). The others keep
+    their new ones if the mixed plan (`mixed_plan`: the refusing UAVs on `old`) keeps
+    `separation` at its nodes from `k_start` on, and otherwise are given their old ones back too
+    (`restore`: the old plan was separated). `record` (a replan's report entry) gets
+    vehicles_refused, mixed_separation_m, vehicles_updated, vehicles_reverted (when any) and
+    restore_errors (when any)."""
+
+    def give_back(uavs: list[int]) -> None:
+        failed = {str(u): e for u, e in restore(uavs).items() if e} if uavs else {}
+        if failed:
+            record.setdefault("restore_errors", {}).update(failed)
+
+    taken = [u for u, y in ok.items() if y]
+    refused = [u for u, y in ok.items() if not y]
+    give_back(refused)
+    mixed = mixed_plan(old, new, refused)
+    sep = node_separation(mixed, k_start)
+    record.update(vehicles_refused=refused, mixed_separation_m=sep)
+    if refused and sep < separation:
+        give_back(taken)
+        record.update(vehicles_updated=[], vehicles_reverted=taken)
+        return HandoverOutcome(taken=[], refused=refused, reverted=taken, plan=None, separation=sep)
+    record["vehicles_updated"] = taken
+    return HandoverOutcome(taken=taken, refused=refused, reverted=[], plan=mixed, separation=sep)
+
+
 def shifted_plan(plan: Plan, t_start: float, like: Plan) -> Plan:
     """`plan`'s trajectories from t_start on, on `like`'s time axis (which starts there)."""
     from rendezvous.planner.plan_io import Trajectory
@@ -300,29 +346,23 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
                 if pending is not None and fleet.t >= pending[0].t_start - 1e-9:
                     r, new_missions, changed, record = pending
 
-                    def restore(uavs: list[int], record: dict[str, Any] = record) -> None:
-                        """These UAVs back on their old missions, from the node of this moment;
-                        what went wrong is recorded."""
+                    def restore(uavs: list[int]) -> dict[int, str]:
+                        """These UAVs back on their old missions, from the node of this moment:
+                        UAV id -> "" or what went wrong."""
                         back = {}
                         for u in uavs:
                             m, t_off = active[u]
                             back[u] = (m.items, next(w.seq for w in m.planned if w.node is not None
                                                      and abs(w.t + t_off - fleet.t) < 1e-6))
                         if not back:
-                            return
+                            return {}
                         if o.handover == "mavlink":
-                            errs = mavlink_handover(fleet, back)
-                        else:
-                            errs = {u: ("" if hand_over(by_id[u], items, seq, fleet.t) == 0
-                                        else "the vehicle refused its old mission")
-                                    for u, (items, seq) in back.items()}
-                        failed = {str(u): e for u, e in errs.items() if e}
-                        if failed:
-                            record.setdefault("restore_errors", {}).update(failed)
+                            return mavlink_handover(fleet, back)
+                        return {u: ("" if hand_over(by_id[u], items, seq, fleet.t) == 0
+                                    else "the vehicle refused its old mission")
+                                for u, (items, seq) in back.items()}
 
-                    taken, refused = [], []
                     offered = [u for u in changed if u not in o.refuse]
-                    refused += [u for u in changed if u in o.refuse]
                     if o.handover == "mavlink":
                         t_h = time.perf_counter()
                         errors = mavlink_handover(fleet, {u: (new_missions[u].items,
@@ -335,30 +375,25 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
                         ok = {u: hand_over(by_id[u], new_missions[u].items,
                                            first_seq(new_missions[u]), fleet.t) == 0
                               for u in offered}
-                    for u in offered:
-                        (taken if ok[u] else refused).append(u)
-                    restore([u for u in offered if not ok[u]])
-                    mixed = mixed_plan(current, r.plan, refused)
-                    sep = node_separation(mixed, r.k_start)
-                    record.update(vehicles_refused=refused, switched_at_s=fleet.t)
-                    if refused and sep < scenario.separation:
-                        # the others' new plans would come too close to a vehicle still flying
-                        # its old one: they go back to their old missions, from this node
-                        restore(taken)
-                        record.update(vehicles_updated=[], vehicles_reverted=taken,
-                                      mixed_separation_m=sep)
-                    else:
-                        for u in taken:
+                    ok = {u: ok.get(u, False) for u in changed}  # those of `o.refuse` never offered
+                    record["switched_at_s"] = fleet.t
+                    # the vehicles that refused, and (the mixed plan not separated) the others,
+                    # back on their old missions from this node; the refusing ones of `o.refuse`
+                    # were never given the new one
+                    outcome = handover_outcome(
+                        current, r.plan, r.k_start, ok, scenario.separation,
+                        lambda uavs: restore([u for u in uavs if u not in o.refuse]), record)
+                    if outcome.plan is not None:
+                        for u in outcome.taken:
                             last_switch[u] = fleet.t
                             seqs[u] = new_missions[u].rendezvous_seq
                             active[u] = (new_missions[u], r.t_start)
-                        record.update(vehicles_updated=taken, mixed_separation_m=sep)
                         # the refusing vehicles fly their old missions: the plan flown mixes them
-                        current = mixed
+                        current = outcome.plan
                         partial_flown = r.partial
                         plan_after_step = step is not None
                         segments.append((r.t_start, mixed_plan(shifted_plan(current, r.t_start, r.sub),
-                                                               r.sub, refused)))
+                                                               r.sub, outcome.refused)))
                     pending = None
                 if fleet.t < next_check - 1e-9:
                     continue
