@@ -167,6 +167,33 @@ def same_point(old: list[Any], new: list[Any], seq: int, tol: float = SAME_POINT
     return d <= tol and abs(b.z - a.z) <= tol
 
 
+LEG_ANGLE = math.radians(60.0)  # largest angle between a switch's first leg and the aircraft's way
+
+
+def clean_switch(position: np.ndarray, target: np.ndarray | None, candidate: np.ndarray,
+                 acceptance: float) -> bool:
+    """Whether switching an ArduPlane in AUTO to a waypoint at `candidate` starts a leg it will
+    fly to the end (local x, y in metres; `position` the aircraft's, `target` the waypoint it is
+    flying to, None: unknown). ArduPlane starts the new leg at its current target (at its own
+    position only when already past the new waypoint's finish line) and counts the waypoint
+    reached within its acceptance radius or on crossing that line, the line through it across
+    the leg: a leg from a target close beside the new waypoint puts the line along the aircraft's
+    way, and a few metres of cross-track error then cross it far short of the point
+    (docs/arduplane.md). Clean: outside the acceptance radius, and the leg ArduPlane will fly
+    within `LEG_ANGLE` of the straight way from the aircraft to the waypoint."""
+    to_wp = candidate - position
+    dist = float(np.hypot(*to_wp))
+    if dist <= acceptance:
+        return False
+    if target is None:
+        return True
+    leg = candidate - target
+    length = float(np.hypot(*leg))
+    if length < 1e-3 or float(np.dot(position - candidate, leg)) >= 0.0:
+        return True  # already past its line: ArduPlane starts the leg where the aircraft is
+    return float(np.dot(to_wp, leg)) >= math.cos(LEG_ANGLE) * dist * length
+
+
 def spliced(old: Any, old_t0: float, new: Any, t_start: float) -> tuple[Any, int]:
     """(mission, cut): `new` (a `TimedMission` of the rest of the flight from `t_start`) behind
     the part of `old` (the mission flown, its time 0 at `old_t0`) before it: `old`'s items before
@@ -502,7 +529,11 @@ class LiveReplanner:
                     return None  # it flies on to the same points: no switch
                 later = [w for w in mission.planned if t0 + w.t >= t + self.o.margin]
                 nav = [w for w in later if w.node is not None]
-                return (nav or later or mission.planned[-1:])[0].seq
+                clean = [w for w in nav if self._clean_switch(u, flown, current, mission.items[w.seq])]
+                if clean and clean[0] is not nav[0]:
+                    job.record.setdefault("switch_skipped", {})[str(u)] = [
+                        w.seq for w in nav[:nav.index(clean[0])]]
+                return (clean or nav or later or mission.planned[-1:])[0].seq
             return pick
 
         jobs = [UploadJob(self.vehicles[u], lambda _ap, items=m.items: Missions(list(items)),
@@ -515,6 +546,24 @@ class LiveReplanner:
                 job.holds[rep.uav] = missions[rep.uav][0]
         self.last_reports = reports
         return {r.uav: "" if r.ok else f"{r.stage}: {r.error}" for r in reports}
+
+    def _clean_switch(self, u: int, flown: list[Any], current: int | None, item: Any) -> bool:
+        """`clean_switch` for UAV `u` (flying `flown`, at item `current`) to mission item `item`,
+        from its last position report; True when that is not known."""
+        pos = self.sessions[u].channel.latest.get("GLOBAL_POSITION_INT")
+        if pos is None:
+            return True
+        origin = self.plan.scenario.origin
+
+        def local(lat: float, lon: float) -> np.ndarray:
+            x, y, _ = geodetic_to_local(lat, lon, 0.0, (origin.lat, origin.lon, 0.0))
+            return np.array([float(x), float(y)])
+
+        target = None
+        if current is not None and 0 <= current < len(flown) and (flown[current].x or flown[current].y):
+            target = local(flown[current].lat, flown[current].lon)
+        return clean_switch(local(pos.lat / 1e7, pos.lon / 1e7), target, local(item.lat, item.lon),
+                            float(item.param2))
 
     # -- what it did -------------------------------------------------------------------------------
     def write_outputs(self, out: Path) -> dict[str, Any]:

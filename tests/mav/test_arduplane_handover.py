@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 from rendezvous.mav.dialect import MAV_CMD_MISSION_START, MAV_RESULT_DENIED
 from rendezvous.mav.gcs.protocol import MavlinkLink, PymavlinkSession
@@ -96,5 +98,59 @@ def test_arduplane_takes_a_new_mission_in_flight_at_the_hand_over_item():
             assert modes == {MODE_AUTO}, f"left AUTO during the hand-over: modes {sorted(modes)}"
             items = [c for t, kind, c in seen if kind == "MISSION_CURRENT" and t >= t_handover]
             assert items and set(items) <= {2, 3, seq}, items  # no detour through other items
+        finally:
+            link.close()
+
+
+def test_arduplane_passes_a_waypoint_short_when_its_new_leg_runs_across_the_way():
+    """The geometry `clean_switch` refuses, on the real vehicle: flying north to item 3, the
+    aircraft is switched to a new item 3 moved 20 m east. ArduPlane starts the leg at the old
+    item 3, so the new one's finish line runs north-south, along the aircraft's way: turning onto
+    the leg, the aircraft crosses it and moves on to item 4 far outside the 10 m acceptance
+    radius. The item after it (item 4, straight ahead) is a clean switch."""
+    from rendezvous.workflows.live_replan import clean_switch
+
+    scenario = load_scenario(ROOT / "configs" / "paper-v-arduplane.toml").first(1)
+    x0, y0, h0 = (float(v) for v in scenario.uavs[0].position[:3])
+    north = [(x0 + 500.0 * k, y0) for k in range(1, 8)]
+    old = [replace(it, param2=10.0) if k else it
+           for k, it in enumerate(waypoints(north, h0, scenario.origin))]
+    moved = list(north)
+    moved[2] = (north[2][0], north[2][1] + 20.0)  # item 3, 20 m east
+    new = [replace(it, param2=10.0) if k else it
+           for k, it in enumerate(waypoints(moved, h0, scenario.origin))]
+    with ArduPlaneFleet(scenario, ArduPlaneFleetOptions(binary=BINARY, speedup=SPEEDUP)) as fleet:
+        fleet.start()
+        fleet.wait_holding(300.0)
+        uav, conn, sysid = fleet.connections[0]
+        vehicle = Vehicle(uav=uav, connection=conn, link=parse_link(conn), system_id=sysid)
+        link = MavlinkLink(vehicle.link)
+        try:
+            s = PymavlinkSession(link, sysid)
+            s.connect(10.0)
+            links = {vehicle.link.key: link}
+
+            def here() -> tuple[float, float]:
+                m = s.channel.latest["GLOBAL_POSITION_INT"]
+                x, y, _ = geodetic_to_local(m.lat / 1e7, m.lon / 1e7, m.alt / 1e3, scenario.origin)
+                return float(x), float(y)
+
+            current = lambda: getattr(s.channel.latest.get("MISSION_CURRENT"), "seq", 0)  # noqa: E731
+            r = upload_all([UploadJob(vehicle, lambda _ap: Missions(old))], start=True, links=links)[0]
+            assert r.ok, r.error
+            # on its way to item 3, lined up on the leg from item 2, 250-350 m short of item 3
+            assert s.channel.wait_for(
+                lambda: current() == 3 and here()[0] > north[2][0] - 350.0, 300.0 / SPEEDUP + 20.0)
+            p = np.array(here())
+            r = upload_all([UploadJob(vehicle, lambda _ap: Missions(new), switch_to=3)], links=links)[0]
+            assert r.ok and r.extra["switched_to"] == 3, r.error
+            assert not clean_switch(p, np.array(north[2]), np.array(moved[2]), 10.0)
+            assert clean_switch(p, np.array(north[2]), np.array(moved[3]), 10.0)
+            assert s.channel.wait_for(lambda: current() == 4, 40.0 / SPEEDUP + 5.0), "never moved on"
+            x, y = here()
+            short = math.hypot(x - moved[2][0], y - moved[2][1])
+            print(f"switched {math.hypot(*(p - np.array(moved[2]))):.0f} m from the new item 3, "
+                  f"moved on {short:.0f} m from it")
+            assert short > 30.0, f"moved on {short:.0f} m from item 3: within reach of its radius"
         finally:
             link.close()

@@ -147,3 +147,23 @@ def test_same_point_tells_an_item_moved_by_metres_from_one_moved_further():
     speed = replace(a, command=CMD_DO_CHANGE_SPEED)
     assert same_point([a, a], [a, near], 1) and not same_point([a, a], [a, far], 1)
     assert not same_point([a, a], [a, speed], 1) and not same_point([a], [a, a], 1)
+
+
+def test_clean_switch_refuses_a_leg_whose_finish_line_runs_along_the_aircrafts_way():
+    from rendezvous.workflows.live_replan import clean_switch
+
+    p = np.array([0.0, 0.0])  # flying north to the old target 300 m ahead
+    old_target = np.array([300.0, 0.0])
+    # the same item moved 20 m east: the leg from the old target runs east, its line north-south
+    assert not clean_switch(p, old_target, np.array([300.0, 20.0]), 10.0)
+    assert not clean_switch(p, old_target, np.array([302.0, 4.5]), 10.0)  # 66 degrees across
+    assert clean_switch(p, old_target, np.array([305.0, 4.5]), 10.0)  # 42 degrees: near the point
+    # the next waypoint straight on, or one beside the way but well ahead of the old target
+    assert clean_switch(p, old_target, np.array([800.0, 0.0]), 10.0)
+    assert clean_switch(p, old_target, np.array([700.0, 150.0]), 10.0)
+    # behind the old target (the aircraft already past its line: ArduPlane starts from the
+    # aircraft), or with the target unknown: clean unless within the acceptance radius
+    assert clean_switch(p, old_target, np.array([150.0, 10.0]), 10.0)
+    assert clean_switch(p, None, np.array([300.0, 20.0]), 10.0)
+    assert not clean_switch(p, None, np.array([5.0, 5.0]), 10.0)
+    assert clean_switch(p, old_target, old_target, 10.0)  # a zero-length leg: started from here
