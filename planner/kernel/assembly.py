@@ -343,14 +343,18 @@ def assemble(static: StaticProgram, problem: ProblemData, layout: VariableLayout
         rel = S[i, k, :3] - S[j, k, :3]
         dist = np.linalg.norm(rel, axis=-1)
         n = rel / np.maximum(dist, 1e-9)[:, None]
-        if options.end_direction_nodes > 0:
-            # near the rendezvous, along the direction the formation ends the pair at: any unit
-            # vector gives a conservative half-space, and this one holds with equality there
-            end = p.pair_end_dir[pi]
-            late = (k > p.K - 1 - options.end_direction_nodes) & (
-                np.einsum("mc,mc->m", n, end) > options.end_direction_cos)
-            n = np.where(late[:, None], end, n)
         need = p.pair_need[pi] + clearance.pair[pi, k]
+        if options.end_direction_nodes > 0:
+            # near the rendezvous, where the nominal's half-space would cut off flying there in
+            # formation (the pair at its formation offset), along the formation's direction
+            # instead: any unit vector gives a conservative half-space, and this one keeps the
+            # formation's own relative position
+            end = p.pair_end_dir[pi]
+            along = np.einsum("mc,mc->m", n, end)
+            late = ((k > p.K - 1 - options.end_direction_nodes)
+                    & (along > options.end_direction_cos)
+                    & (along * p.pair_end_dist[pi] < need))
+            n = np.where(late[:, None], end, n)
         r = base + np.arange(len(pair_act))
         for c in range(3):
             arows += [r, r]

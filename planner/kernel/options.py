@@ -22,8 +22,9 @@ class TranscriptionOptions:
     margin_freeze_trust: float = 25.0  # m: below this position trust the chord margins stay fixed
     zone_polygon: int = 0  # 0: the zone as second-order cones; M > 2: an inscribed M-gon (for QPs)
     # the separation rows of this many nodes before the rendezvous node are linearized along the
-    # pair's formation offset (where the pair ends) instead of along the nominal, where the
-    # nominal points within 60 degrees of it (docs/planner.md); the rendezvous node itself has no
+    # pair's formation offset (where the pair ends) instead of along the nominal where the
+    # nominal's half-space would cut off the formation's own relative position and the nominal
+    # points within 60 degrees of the offset (docs/planner.md); the rendezvous node itself has no
     # separation rows: the formation fixes the pair's distance there
     end_direction_nodes: int = 1
     end_direction_cos: float = 0.5

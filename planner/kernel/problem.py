@@ -28,6 +28,7 @@ class ProblemData:
     pair_need: np.ndarray  # (P,) planned separation of each pair
     pair_end_dir: np.ndarray  # (P, 3) unit vector of each pair's formation offset (i minus j):
     # their relative position at the rendezvous, fixed by the formation
+    pair_end_dist: np.ndarray  # (P,) the pair's distance there
     obs_center: np.ndarray  # (O, 2)
     obs_radius: np.ndarray  # (O,) radius grown by the scenario's tracking margin
     energy: EnergyRateLimits | None  # the energy-rate band, None without one
@@ -85,6 +86,7 @@ def problem_data(scenario: Scenario, points: tuple[int, ...],
         wind=np.array(s.wind, dtype=float) if any(s.wind) else None,
         s0=np.array([u.state for u in s.uavs]),
         pairs=pairs, pair_need=sep[pairs[:, 0], pairs[:, 1]], pair_end_dir=end_dir,
+        pair_end_dist=np.linalg.norm(end_rel, axis=-1),
         obs_center=np.array([o.center for o in s.obstacles], dtype=float).reshape(-1, 2),
         # every obstacle grows by the scenario's tracking margin
         obs_radius=np.array([o.radius for o in s.obstacles], dtype=float) + lim.obstacle_margin,

@@ -108,40 +108,52 @@ def _pair_row(tr, prog, act, pair: int, node: int) -> np.ndarray:  # noqa: ANN00
     return -np.array([A[row, tr.iS[i, node, c]] / tr.ds[c] for c in range(3)])
 
 
-def test_the_last_separation_rows_follow_the_formation_where_the_pair_ends(case):
+def test_the_last_separation_rows_follow_the_formation_where_the_nominals_would_cut_it_off(case):
     s, tr, nom = case(n=3, active_set=False)
-    end = tr.problem.pair_end_dir
+    end, end_dist = tr.problem.pair_end_dir, tr.problem.pair_end_dist
     offs = s.formation.offsets[list(tr.points)]
-    np.testing.assert_allclose(end[0, :2] * np.linalg.norm(offs[0, :2] - offs[1, :2]),
-                               offs[0, :2] - offs[1, :2], atol=1e-9)
+    np.testing.assert_allclose(end[0, :2] * end_dist[0], offs[0, :2] - offs[1, :2], atol=1e-9)
     K = tr.K
-    near = nom.copy()
-    rot = np.array([[np.cos(0.3), -np.sin(0.3)], [np.sin(0.3), np.cos(0.3)]])
-    for k in (K - 2, K - 1):  # pair 0 about 17 degrees off its formation direction
-        near.states[0, k, :2] = near.states[1, k, :2] + 150.0 * rot @ end[0, :2]
-        near.states[0, k, 2] = near.states[1, k, 2]
+
+    def turned(angle: float, nodes: tuple[int, ...]):  # noqa: ANN202 - pair 0 turned off its end
+        out = nom.copy()
+        c, sn = np.cos(angle), np.sin(angle)
+        for k in nodes:
+            out.states[0, k, :2] = out.states[1, k, :2] + 150.0 * np.array(
+                [[c, -sn], [sn, c]]) @ end[0, :2]
+            out.states[0, k, 2] = out.states[1, k, 2]
+        return out
+
+    def rows(tr_, near):  # noqa: ANN001, ANN202
+        act = tr_.active_avoidance(near, TRUST)
+        return _pair_row(tr_, tr_.program(near, TRUST, ALL_AVOIDANCE, active=act), act, 0, K - 1)
+
+    def direction(near) -> np.ndarray:  # noqa: ANN001
+        rel = near.states[0, K - 1, :3] - near.states[1, K - 1, :3]
+        return rel / np.linalg.norm(rel)
+
+    # 26 degrees off: the nominal's half-space at the last node before the rendezvous would ask
+    # more than the pair's formation distance (the formation's own point cut off): along the
+    # formation instead, a conservative half-space the formation's point meets
+    assert end_dist[0] * np.cos(0.45) < tr.pair_need[0]
+    near = turned(0.45, (K - 2, K - 1))
+    np.testing.assert_allclose(rows(tr, near), end[0], atol=1e-9)
+    # 11 degrees off: the nominal's half-space keeps the formation's point: the nominal's
+    assert end_dist[0] * np.cos(0.2) > tr.pair_need[0]
+    near = turned(0.2, (K - 1,))
+    np.testing.assert_allclose(rows(tr, near), direction(near), atol=1e-9)
+    # more than 60 degrees off, or switched off: the nominal's
+    near = turned(1.2, (K - 1,))
+    np.testing.assert_allclose(rows(tr, near), direction(near), atol=1e-9)
+    tr_off = case(n=3, active_set=False, end_direction_nodes=0)[1]
+    near = turned(0.45, (K - 1,))
+    np.testing.assert_allclose(rows(tr_off, near), direction(near), atol=1e-9)
+    # earlier nodes: the nominal's
+    near = turned(0.45, (K - 2, K - 1))
     act = tr.active_avoidance(near, TRUST)
-    prog = tr.program(near, TRUST, ALL_AVOIDANCE, active=act)
-    # the last node before the rendezvous: along the formation (a conservative half-space that
-    # holds with equality at the formation's own distance)
-    np.testing.assert_allclose(_pair_row(tr, prog, act, 0, K - 1), end[0], atol=1e-9)
-    # earlier: along the nominal, as everywhere else
     rel = near.states[0, K - 2, :3] - near.states[1, K - 2, :3]
-    np.testing.assert_allclose(_pair_row(tr, prog, act, 0, K - 2), rel / np.linalg.norm(rel),
-                               atol=1e-9)
-    # a nominal more than 60 degrees off keeps its own direction
-    far = near.copy()
-    far.states[0, K - 1, :2] = far.states[1, K - 1, :2] + 150.0 * np.array([-end[0, 1], end[0, 0]])
-    prog = tr.program(far, TRUST, ALL_AVOIDANCE, active=act)
-    rel = far.states[0, K - 1, :3] - far.states[1, K - 1, :3]
-    np.testing.assert_allclose(_pair_row(tr, prog, act, 0, K - 1), rel / np.linalg.norm(rel),
-                               atol=1e-9)
-    # switched off: the nominal's direction at every node
-    s2, tr2, _ = case(n=3, active_set=False, end_direction_nodes=0)
-    prog = tr2.program(near, TRUST, ALL_AVOIDANCE, active=act)
-    rel = near.states[0, K - 1, :3] - near.states[1, K - 1, :3]
-    np.testing.assert_allclose(_pair_row(tr2, prog, act, 0, K - 1), rel / np.linalg.norm(rel),
-                               atol=1e-9)
+    np.testing.assert_allclose(_pair_row(tr, tr.program(near, TRUST, ALL_AVOIDANCE, active=act),
+                                         act, 0, K - 2), rel / np.linalg.norm(rel), atol=1e-9)
 
 
 def test_bound_repairs_tighten_the_state_bounds_at_their_nodes(case):

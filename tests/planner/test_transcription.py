@@ -18,12 +18,23 @@ def avoidance_rows(tr, prog):  # noqa: ANN001
             prog.b[lo + n_obs:lo + n_obs + n_pair])
 
 
-def test_half_spaces_are_tangent_at_the_nominal_and_inside_the_exact_safe_set(case):
-    s, tr, nom = case(active_set=False)  # every row present
+@pytest.mark.parametrize("end_nodes", [0, 1])
+def test_half_spaces_are_tangent_at_the_nominal_and_inside_the_exact_safe_set(case, end_nodes):
+    # every row present; end_nodes 1: the last node's rows along the formation where the nominal's
+    # would cut the formation's point off (then tangent to the circle there, not at the nominal)
+    s, tr, nom = case(active_set=False, end_direction_nodes=end_nodes)
+    # UAV 1 at the last node before the rendezvous 26 degrees around UAV 2 from their formation
+    # direction: the nominal's half-space would cut off their formation distance (108 m; 100 m
+    # planned)
+    end0 = tr.problem.pair_end_dir[0, :2]
+    c, sn = np.cos(0.45), np.sin(0.45)
+    nom.states[0, -2, :2] = nom.states[1, -2, :2] + 150.0 * np.array([[c, -sn], [sn, c]]) @ end0
+    nom.states[0, -2, 2] = nom.states[1, -2, 2]
     trust = np.array([5000.0, 5000.0, 500, 50, 7, 3])
     prog = tr.program(nom, trust, ALL_AVOIDANCE)
     Ao, bo, Ap, bp = avoidance_rows(tr, prog)
-    assert Ao.shape[0] == tr.N * tr.K * tr.n_obs and Ap.shape[0] == len(tr.pairs) * tr.K
+    # no pair rows at the rendezvous node: the formation fixes each pair's distance there
+    assert Ao.shape[0] == tr.N * tr.K * tr.n_obs and Ap.shape[0] == len(tr.pairs) * (tr.K - 1)
     z0 = np.zeros(tr.nz)
     z0[tr.iS] = nom.states / tr.ds
     # at the nominal the linearized rows equal the exact constraints (obstacles: |d| - r - m)
@@ -32,9 +43,16 @@ def test_half_spaces_are_tangent_at_the_nominal_and_inside_the_exact_safe_set(ca
     np.testing.assert_allclose(-lhs, (dist - tr.obs_radius - tr.no_clearance.obstacle[:, 1:]).ravel(),
                                atol=1e-9)
     i, j = tr.pairs[:, 0], tr.pairs[:, 1]
-    pd = np.linalg.norm(nom.states[i, 1:, :3] - nom.states[j, 1:, :3], axis=-1)
-    need = tr.pair_need[:, None] + tr.no_clearance.pair[:, 1:]
-    np.testing.assert_allclose(-(Ap @ z0 - bp), (pd - need).ravel(), atol=1e-9)
+    rel = nom.states[i, 1:-1, :3] - nom.states[j, 1:-1, :3]
+    pd = np.linalg.norm(rel, axis=-1)
+    need = tr.pair_need[:, None] + tr.no_clearance.pair[:, 1:-1]
+    end = tr.problem.pair_end_dir
+    along = np.einsum("pc,pc->p", rel[:, -1] / pd[:, -1:], end)
+    late = (along > 0.5) & (along * tr.problem.pair_end_dist < need[:, -1]) & (end_nodes > 0)
+    assert late.any() == (end_nodes > 0)
+    expected = pd - need
+    expected[late, -1] = np.einsum("pc,pc->p", rel[late, -1], end[late]) - need[late, -1]
+    np.testing.assert_allclose(-(Ap @ z0 - bp), expected.ravel(), atol=1e-9)
     # any point that satisfies a half-space satisfies the exact (non-convex) constraint
     rng = np.random.default_rng(0)
     for _ in range(200):
@@ -45,8 +63,8 @@ def test_half_spaces_are_tangent_at_the_nominal_and_inside_the_exact_safe_set(ca
         d = np.linalg.norm(S[:, 1:, None, :2] - tr.obs_center, axis=-1) - tr.obs_radius
         assert np.all(d.ravel()[ok_o] >= tr.no_clearance.obstacle[:, 1:].ravel()[ok_o] - 1e-6)
         ok_p = (Ap @ z - bp) <= 1e-9
-        d = np.linalg.norm(S[i, 1:, :3] - S[j, 1:, :3], axis=-1)
-        need = (tr.pair_need[:, None] + tr.no_clearance.pair[:, 1:]).ravel()
+        d = np.linalg.norm(S[i, 1:-1, :3] - S[j, 1:-1, :3], axis=-1)
+        need = (tr.pair_need[:, None] + tr.no_clearance.pair[:, 1:-1]).ravel()
         assert np.all(d.ravel()[ok_p] >= need[ok_p] - 1e-6)
 
 
