@@ -181,14 +181,17 @@ def repair_margins(tr: Transcription, check: FineCheck, clearance: Clearance, ex
     pair = clearance.pair_repair.copy()
     energy = clearance.energy_repair.copy()
 
-    def raise_nodes(margin: np.ndarray, dips: np.ndarray, tol: float = tol, extra: float = extra
-                    ) -> bool:
-        # dips (..., K) -> per node (..., K+1): the larger dip of its two intervals
+    def raise_nodes(margin: np.ndarray, dips: np.ndarray, tol: float = tol, extra: float = extra,
+                    last: bool = True) -> bool:
+        # dips (..., K) -> per node (..., K+1): the larger dip of its two intervals; `last`: the
+        # rendezvous node takes a margin too (False where the terminal constraints fix it)
         bump = np.zeros_like(margin)
         bump[..., :-1] = dips
         bump[..., 1:] = np.maximum(bump[..., 1:], dips)
         bump = np.where(bump > tol, bump + extra, 0.0)
         bump[..., 0] = 0.0  # the initial state is fixed
+        if not last:
+            bump[..., -1] = 0.0
         margin += bump
         return bool(np.any(bump > 0.0))
 
@@ -199,7 +202,7 @@ def repair_margins(tr: Transcription, check: FineCheck, clearance: Clearance, ex
         changed |= raise_nodes(np.moveaxis(obstacle, 1, -1), dips)  # a view (N, O, K+1)
     if check.pair_min is not None:
         dips = _interval_dips(tr.pair_need[:, None] - check.pair_min, k_of, tr.K)  # (P, K)
-        changed |= raise_nodes(pair, dips)
+        changed |= raise_nodes(pair, dips, last=False)  # the formation sets it at the rendezvous
     if check.energy_over is not None and check.energy_excess > ENERGY_TOLERANCE:
         dips = _interval_dips(check.energy_over, k_of, tr.K)  # (N, K) m/s^2
         changed |= raise_nodes(energy, dips, ENERGY_TOLERANCE, 0.01)
@@ -214,6 +217,13 @@ def repair_margins(tr: Transcription, check: FineCheck, clearance: Clearance, ex
         x = check.states[..., c]  # (N, M)
         for side, over in ((0, lo - x), (1, x - hi)):
             dips = _interval_dips(over, k_of, tr.K)  # (N, K)
+            # not at the rendezvous node, whose altitude and flight-path angle the terminal
+            # conditions fix
             changed |= raise_nodes(bound[:, :, c, side], dips, BOUND_TOLERANCE[key],
-                                   BOUND_EXTRA[key])
+                                   BOUND_EXTRA[key], last=False)
+        # the two margins together never take more than half the band
+        both = bound[:, :, c].sum(axis=-1)
+        cap = 0.5 * (hi - lo)
+        scale = np.where(both > cap, cap / np.maximum(both, 1e-12), 1.0)
+        bound[:, :, c] *= scale[..., None]
     return clearance.with_repair(obstacle, pair, energy, bound), changed

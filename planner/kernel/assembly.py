@@ -348,7 +348,8 @@ def assemble(static: StaticProgram, problem: ProblemData, layout: VariableLayout
             # near the rendezvous, where the nominal's half-space would cut off flying there in
             # formation (the pair at its formation offset), along the formation's direction
             # instead: any unit vector gives a conservative half-space, and this one keeps the
-            # formation's own relative position
+            # formation's own relative position whenever the formation's distance covers what
+            # the node asks (the planned separation plus its margins)
             end = p.pair_end_dir[pi]
             along = np.einsum("mc,mc->m", n, end)
             late = ((k > p.K - 1 - options.end_direction_nodes)

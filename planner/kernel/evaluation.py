@@ -51,13 +51,16 @@ def obstacle_violation(problem: ProblemData, S: np.ndarray, clearance: Clearance
 
 
 def separation_violation(problem: ProblemData, S: np.ndarray, clearance: Clearance) -> np.ndarray:
-    """How far each pair (P, K) is short of its planned separation plus its margin."""
+    """How far each pair (P, K) is short of its planned separation plus its margin; at the
+    rendezvous node, which has no separation rows (the formation fixes the distance), of the
+    planned separation alone."""
     p = problem
     if not len(p.pairs):
         return np.zeros((0, p.K))
     i, j = p.pairs[:, 0], p.pairs[:, 1]
     dist = np.linalg.norm(S[i, 1:, :3] - S[j, 1:, :3], axis=-1)
     need = p.pair_need[:, None] + clearance.pair[:, 1:]
+    need[:, -1] = p.pair_need
     return np.maximum(0.0, need - dist)
 
 

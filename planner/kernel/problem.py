@@ -66,8 +66,7 @@ def problem_data(scenario: Scenario, points: tuple[int, ...],
     pairs = np.array([(i, j) for i in range(n) for j in range(i + 1, n)],
                      dtype=np.int64).reshape(-1, 2)
     sep = required_separation(s, points)
-    offs = np.asarray(s.formation.offsets, dtype=float)[list(points)]
-    offs = np.column_stack([offs[:, :2], offs[:, 2] if offs.shape[1] > 2 else np.zeros(n)])
+    offs = np.asarray(s.formation.offsets, dtype=float)[list(points)]  # (N, 3)
     end_rel = offs[pairs[:, 0]] - offs[pairs[:, 1]]
     end_dir = end_rel / np.maximum(np.linalg.norm(end_rel, axis=-1), 1e-9)[:, None]
     lim = s.limits

@@ -527,7 +527,10 @@ def _run(scenario: Scenario, vehicles: list[Any], fleet: _Fleet, o: LiveOptions,
     seqs = {u: m.rendezvous_seq for u, m in missions.items()}
     report = flight_report(plan, log, ver, scenario.separation, seqs, wall, flight, planned)
     if replanner is not None:
-        report.update(replanner.write_outputs(tmp))  # replans/: each hand-over's and the final plan
+        try:  # replans/: each hand-over's and the final plan; a failure there loses no report
+            report.update(replanner.write_outputs(tmp))
+        except Exception as exc:  # noqa: BLE001 - recorded in the report
+            report["replans_output_error"] = f"{type(exc).__name__}: {exc}"
         report["replans"] = replanner.records
         report["wind_estimates"] = replanner.wind_estimates()
     log.write_csv(tmp / "flight.csv")

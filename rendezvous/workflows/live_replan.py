@@ -456,10 +456,10 @@ class LiveReplanner:
             r = replan(self.plan, t_meas, states, wind, self.ropts)
         job.result = r
         rec.update(r.summary())
-        # supervised, the replan starts from the states predicted to the hand-over node: its own
-        # t_measured is that node's time; the states were measured at t_meas
+        # the replan starts from the states predicted to its first node (supervised: by the
+        # plan's schedule to the hand-over node); the states were measured at t_meas
         rec["t_measured_s"] = t_meas
-        rec["states_predicted_to_s"] = r.t_measured
+        rec["states_predicted_to_s"] = r.t_start
         rec["states_predicted_by"] = "supervisor" if self.supervisor is not None else "planner"
         rec["latency_s"] = self.latency
         self._say(f"t = {rec['t_s']:.1f} s: replan ({rec['trigger']}): {r.status}, "
@@ -518,7 +518,7 @@ class LiveReplanner:
         from rendezvous.mav.gcs.upload import Missions, UploadJob, upload_all
 
         def item_ahead(u: int, mission: Any, t0: float, cut: int | None) -> Any:
-            flown = self.missions[u].items
+            flown = job.holds.get(u, self.missions[u]).items  # what the vehicle flies now
 
             def pick() -> int | None:
                 t = self.telemetry[u].vehicle_time(time.monotonic(), self.rate) - self.boot0[u]
@@ -530,9 +530,11 @@ class LiveReplanner:
                 later = [w for w in mission.planned if t0 + w.t >= t + self.o.margin]
                 nav = [w for w in later if w.node is not None]
                 clean = [w for w in nav if self._clean_switch(u, flown, current, mission.items[w.seq])]
-                if clean and clean[0] is not nav[0]:
-                    job.record.setdefault("switch_skipped", {})[str(u)] = [
-                        w.seq for w in nav[:nav.index(clean[0])]]
+                if nav and not clean:  # none: the first node ahead all the same
+                    job.record.setdefault("switch_unclean", []).append(u)
+                elif clean and clean[0] is not nav[0]:
+                    job.record.setdefault("switch_skipped", {}).setdefault(str(u), []).extend(
+                        w.seq for w in nav[:nav.index(clean[0])])
                 return (clean or nav or later or mission.planned[-1:])[0].seq
             return pick
 

@@ -252,6 +252,8 @@ def handover_outcome(old: Plan, new: Plan, k_start: int, ok: dict[int, bool], se
         record.update(vehicles_updated=[], vehicles_reverted=taken)
         return HandoverOutcome(taken=[], refused=refused, reverted=taken, plan=None, separation=sep)
     record["vehicles_updated"] = taken
+    if not taken:  # every changed UAV flies its old mission: nothing of the replan is flown
+        return HandoverOutcome(taken=[], refused=refused, reverted=[], plan=None, separation=sep)
     return HandoverOutcome(taken=taken, refused=refused, reverted=[], plan=mixed, separation=sep)
 
 

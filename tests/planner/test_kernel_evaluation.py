@@ -26,7 +26,9 @@ def test_violations_by_kind_against_the_margins(case):
     np.testing.assert_allclose(w["obstacle"], np.maximum(0.0, tr.obs_radius + 50.0 - dist))
     i, j = tr.pairs[:, 0], tr.pairs[:, 1]
     pd = np.linalg.norm(S[i, 1:, :3] - S[j, 1:, :3], axis=-1)
-    np.testing.assert_allclose(w["separation"], np.maximum(0.0, tr.pair_need[:, None] + 30.0 - pd))
+    want = np.maximum(0.0, tr.pair_need[:, None] + 30.0 - pd)
+    want[:, -1] = np.maximum(0.0, tr.pair_need - pd[:, -1])  # the rendezvous node: no margin
+    np.testing.assert_allclose(w["separation"], want)
     np.testing.assert_allclose(v["defect"], np.abs(tr.defects(S, nom.controls)))
 
 
