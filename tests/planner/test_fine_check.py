@@ -44,31 +44,42 @@ def test_a_plan_that_holds_between_the_nodes_needs_no_repair(case):
                                        "energy_excess"]
 
 
-def test_a_state_beyond_its_bound_between_the_nodes_tightens_that_bound_at_its_nodes(case):
+@pytest.mark.parametrize(("key", "c", "side", "by"), [("altitude", 2, 1, 3.0),
+                                                     ("flight_path_angle", 5, 0, 0.03)])
+def test_a_state_beyond_its_bound_between_the_nodes_tightens_that_bound_at_its_nodes(
+        case, key, c, side, by):
     from dataclasses import replace
 
+    from rendezvous.planner.fine_check import BOUND_TOLERANCE
     from rendezvous.planner.transcription import Transcription
 
     s, tr, nom = case(n=2)
     res = solve_scp(tr, nom, ScpOptions())
     check = fine_check(s, tr.points, res.nominal.states, res.nominal.controls)
-    top = float(check.states[..., 2].max())
-    # the same plan under a ceiling 3 m below its highest point on the grid
-    low = replace(s, limits=replace(s.limits, altitude=(s.limits.altitude[0], top - 3.0)))
-    tr2 = Transcription(low, tr.points, tr.options, tr.course_turns)
-    check2 = fine_check(low, tr.points, res.nominal.states, res.nominal.controls)
-    assert check2.bound_excess["altitude"] == pytest.approx(3.0)
+    x = check.states[..., c]
+    lo, hi = getattr(s.limits, key)
+    # the same plan with the bound moved `by` inside its extreme on the grid (the ceiling below
+    # its highest point, the floor above its lowest)
+    bound = float(x.max()) - by if side else float(x.min()) + by
+    moved = replace(s, limits=replace(s.limits, **{key: (lo, bound) if side else (bound, hi)}))
+    tr2 = Transcription(moved, tr.points, tr.options, tr.course_turns)
+    check2 = fine_check(moved, tr.points, res.nominal.states, res.nominal.controls)
+    assert check2.bound_excess[key] == pytest.approx(by)
     raised, changed = repair_margins(tr2, check2, tr2.no_clearance)
     assert changed and tr2.no_clearance.bound_repair is None
-    ceiling = raised.bound_repair[:, :, 2, 1]  # (N, K+1): taken off the altitude ceiling
-    over = check2.states[..., 2] - (top - 3.0)  # (N, M)
+    margin = raised.bound_repair[:, :, c, side]  # (N, K+1): taken off that bound
+    over = (x - bound) if side else (bound - x)  # (N, M): how far beyond it
     k_of = np.clip(np.searchsorted(tr2.t, check2.t, side="right") - 1, 0, tr2.K - 1)
     for i in range(tr2.N):
-        crossed = set(k_of[over[i] > 1.0])  # intervals above the ceiling by more than 1 m
-        nodes = ({int(k) for k in crossed} | {int(k) + 1 for k in crossed}) - {0}
-        assert set(np.flatnonzero(ceiling[i] > 0.0).tolist()) == nodes  # there, and only there
+        crossed = set(k_of[over[i] > BOUND_TOLERANCE[key]])  # intervals beyond by more
+        # the nodes of those intervals, not the first (fixed) nor the rendezvous node (the
+        # terminal conditions fix it)
+        nodes = ({int(k) for k in crossed} | {int(k) + 1 for k in crossed}) - {0, tr2.K}
+        assert set(np.flatnonzero(margin[i] > 0.0).tolist()) == nodes  # there, and only there
         for k in crossed:
             depth = over[i][k_of == k].max()
-            assert ceiling[i, k + 1] >= depth  # by the dip, at least
-    assert np.all(raised.bound_repair[..., [0, 1, 3, 4], :] == 0.0)  # only the altitude's
+            assert max(margin[i, k], margin[i, min(k + 1, tr2.K - 1)]) >= depth  # by the dip
+    others = [j for j in range(6) if j != c]
+    assert np.all(raised.bound_repair[:, :, others] == 0.0)  # only that state's
+    assert np.all(raised.bound_repair[:, :, c, 1 - side] == 0.0)  # and only that side
     assert np.all(raised.bound_repair[:, 0] == 0.0)  # the initial state is fixed
