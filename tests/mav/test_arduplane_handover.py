@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 
@@ -40,6 +42,22 @@ def waypoints(points: list[tuple[float, float]], h: float, origin: object) -> li
     return items
 
 
+@contextmanager
+def holding_arduplane(scenario: object) -> Iterator[tuple[Vehicle, MavlinkLink, int]]:
+    """One ArduPlane SITL of `scenario`, started and holding in its loiter: (vehicle, our link to
+    it, its system id); the link is closed and the SITL stopped afterwards."""
+    with ArduPlaneFleet(scenario, ArduPlaneFleetOptions(binary=BINARY, speedup=SPEEDUP)) as fleet:
+        fleet.start()
+        fleet.wait_holding(300.0)
+        uav, conn, sysid = fleet.connections[0]
+        vehicle = Vehicle(uav=uav, connection=conn, link=parse_link(conn), system_id=sysid)
+        link = MavlinkLink(vehicle.link)
+        try:
+            yield vehicle, link, sysid
+        finally:
+            link.close()
+
+
 def test_arduplane_takes_a_new_mission_in_flight_at_the_hand_over_item():
     scenario = load_scenario(ROOT / "configs" / "paper-v-arduplane.toml").first(1)
     x0, y0, h0 = (float(v) for v in scenario.uavs[0].position[:3])
@@ -47,12 +65,7 @@ def test_arduplane_takes_a_new_mission_in_flight_at_the_hand_over_item():
     new = waypoints([(x0 + 500.0 * k, y0 + 1500.0) for k in range(1, 8)], h0, scenario.origin)
     seq = 4  # the hand-over item of the new mission
     target = (x0 + 2000.0, y0 + 1500.0)
-    with ArduPlaneFleet(scenario, ArduPlaneFleetOptions(binary=BINARY, speedup=SPEEDUP)) as fleet:
-        fleet.start()
-        fleet.wait_holding(300.0)
-        uav, conn, sysid = fleet.connections[0]
-        vehicle = Vehicle(uav=uav, connection=conn, link=parse_link(conn), system_id=sysid)
-        link = MavlinkLink(vehicle.link)
+    with holding_arduplane(scenario) as (vehicle, link, sysid):
         seen: list[tuple[float, str, int]] = []  # (our time, kind, mode or current item)
 
         def tap(msg: object) -> None:
@@ -62,44 +75,41 @@ def test_arduplane_takes_a_new_mission_in_flight_at_the_hand_over_item():
             elif kind == "MISSION_CURRENT":
                 seen.append((time.monotonic(), kind, int(msg.seq)))
 
-        try:
-            s = PymavlinkSession(link, sysid)
-            s.channel.taps.append(tap)
-            s.connect(10.0)
-            links = {vehicle.link.key: link}
-            # the old mission, started in AUTO from the loiter
-            r = upload_all([UploadJob(vehicle, lambda _ap: Missions(old))], start=True, links=links)[0]
-            assert r.ok, r.error
-            assert s.channel.wait_for(lambda: getattr(s.channel.latest.get("MISSION_CURRENT"), "seq", 0) >= 2,
-                                      120.0 / SPEEDUP + 10.0), "the old mission did not get to its item 2"
-            t_handover = time.monotonic()
-            r = upload_all([UploadJob(vehicle, lambda _ap: Missions(new), switch_to=seq)], links=links)[0]
-            assert r.ok, r.error
-            assert r.verified and r.extra["switched_to"] == seq
-            current = lambda: getattr(s.channel.latest.get("MISSION_CURRENT"), "seq", 0)  # noqa: E731
-            assert s.channel.wait_for(lambda: current() == seq, 2.0), "not switched to the hand-over item"
+        s = PymavlinkSession(link, sysid)
+        s.channel.taps.append(tap)
+        s.connect(10.0)
+        links = {vehicle.link.key: link}
+        # the old mission, started in AUTO from the loiter
+        r = upload_all([UploadJob(vehicle, lambda _ap: Missions(old))], start=True, links=links)[0]
+        assert r.ok, r.error
+        assert s.channel.wait_for(lambda: getattr(s.channel.latest.get("MISSION_CURRENT"), "seq", 0) >= 2,
+                                  120.0 / SPEEDUP + 10.0), "the old mission did not get to its item 2"
+        t_handover = time.monotonic()
+        r = upload_all([UploadJob(vehicle, lambda _ap: Missions(new), switch_to=seq)], links=links)[0]
+        assert r.ok, r.error
+        assert r.verified and r.extra["switched_to"] == seq
+        current = lambda: getattr(s.channel.latest.get("MISSION_CURRENT"), "seq", 0)  # noqa: E731
+        assert s.channel.wait_for(lambda: current() == seq, 2.0), "not switched to the hand-over item"
 
-            def distance() -> float:
-                m = s.channel.latest["GLOBAL_POSITION_INT"]
-                x, y, _ = geodetic_to_local(m.lat / 1e7, m.lon / 1e7, m.alt / 1e3, scenario.origin)
-                return math.hypot(float(x) - target[0], float(y) - target[1])
+        def distance() -> float:
+            m = s.channel.latest["GLOBAL_POSITION_INT"]
+            x, y, _ = geodetic_to_local(m.lat / 1e7, m.lon / 1e7, m.alt / 1e3, scenario.origin)
+            return math.hypot(float(x) - target[0], float(y) - target[1])
 
-            d0 = distance()
-            time.sleep(15.0 / SPEEDUP)  # 15 s of flight
-            d1 = distance()
-            assert d0 - d1 > 200.0, f"not flying to the hand-over item: {d0:.0f} m -> {d1:.0f} m"
-            assert getattr(s.channel.latest.get("MISSION_CURRENT"), "seq", None) == seq
-            # ArduPlane's MISSION_START with a first item: refused (it supports none), the current
-            # item kept
-            assert s.client.command(MAV_CMD_MISSION_START, 2, 2) == MAV_RESULT_DENIED
-            time.sleep(2.0)
-            assert s.channel.latest["MISSION_CURRENT"].seq == seq
-            modes = {m for t, kind, m in seen if kind == "HEARTBEAT" and t >= t_handover}
-            assert modes == {MODE_AUTO}, f"left AUTO during the hand-over: modes {sorted(modes)}"
-            items = [c for t, kind, c in seen if kind == "MISSION_CURRENT" and t >= t_handover]
-            assert items and set(items) <= {2, 3, seq}, items  # no detour through other items
-        finally:
-            link.close()
+        d0 = distance()
+        time.sleep(15.0 / SPEEDUP)  # 15 s of flight
+        d1 = distance()
+        assert d0 - d1 > 200.0, f"not flying to the hand-over item: {d0:.0f} m -> {d1:.0f} m"
+        assert getattr(s.channel.latest.get("MISSION_CURRENT"), "seq", None) == seq
+        # ArduPlane's MISSION_START with a first item: refused (it supports none), the current
+        # item kept
+        assert s.client.command(MAV_CMD_MISSION_START, 2, 2) == MAV_RESULT_DENIED
+        time.sleep(2.0)
+        assert s.channel.latest["MISSION_CURRENT"].seq == seq
+        modes = {m for t, kind, m in seen if kind == "HEARTBEAT" and t >= t_handover}
+        assert modes == {MODE_AUTO}, f"left AUTO during the hand-over: modes {sorted(modes)}"
+        items = [c for t, kind, c in seen if kind == "MISSION_CURRENT" and t >= t_handover]
+        assert items and set(items) <= {2, 3, seq}, items  # no detour through other items
 
 
 def test_arduplane_passes_a_waypoint_short_when_its_new_leg_runs_across_the_way():
@@ -119,38 +129,30 @@ def test_arduplane_passes_a_waypoint_short_when_its_new_leg_runs_across_the_way(
     moved[2] = (north[2][0], north[2][1] + 20.0)  # item 3, 20 m east
     new = [replace(it, param2=10.0) if k else it
            for k, it in enumerate(waypoints(moved, h0, scenario.origin))]
-    with ArduPlaneFleet(scenario, ArduPlaneFleetOptions(binary=BINARY, speedup=SPEEDUP)) as fleet:
-        fleet.start()
-        fleet.wait_holding(300.0)
-        uav, conn, sysid = fleet.connections[0]
-        vehicle = Vehicle(uav=uav, connection=conn, link=parse_link(conn), system_id=sysid)
-        link = MavlinkLink(vehicle.link)
-        try:
-            s = PymavlinkSession(link, sysid)
-            s.connect(10.0)
-            links = {vehicle.link.key: link}
+    with holding_arduplane(scenario) as (vehicle, link, sysid):
+        s = PymavlinkSession(link, sysid)
+        s.connect(10.0)
+        links = {vehicle.link.key: link}
 
-            def here() -> tuple[float, float]:
-                m = s.channel.latest["GLOBAL_POSITION_INT"]
-                x, y, _ = geodetic_to_local(m.lat / 1e7, m.lon / 1e7, m.alt / 1e3, scenario.origin)
-                return float(x), float(y)
+        def here() -> tuple[float, float]:
+            m = s.channel.latest["GLOBAL_POSITION_INT"]
+            x, y, _ = geodetic_to_local(m.lat / 1e7, m.lon / 1e7, m.alt / 1e3, scenario.origin)
+            return float(x), float(y)
 
-            current = lambda: getattr(s.channel.latest.get("MISSION_CURRENT"), "seq", 0)  # noqa: E731
-            r = upload_all([UploadJob(vehicle, lambda _ap: Missions(old))], start=True, links=links)[0]
-            assert r.ok, r.error
-            # on its way to item 3, lined up on the leg from item 2, 250-350 m short of item 3
-            assert s.channel.wait_for(
-                lambda: current() == 3 and here()[0] > north[2][0] - 350.0, 300.0 / SPEEDUP + 20.0)
-            p = np.array(here())
-            r = upload_all([UploadJob(vehicle, lambda _ap: Missions(new), switch_to=3)], links=links)[0]
-            assert r.ok and r.extra["switched_to"] == 3, r.error
-            assert not clean_switch(p, np.array(north[2]), np.array(moved[2]), 10.0)
-            assert clean_switch(p, np.array(north[2]), np.array(moved[3]), 10.0)
-            assert s.channel.wait_for(lambda: current() == 4, 40.0 / SPEEDUP + 5.0), "never moved on"
-            x, y = here()
-            short = math.hypot(x - moved[2][0], y - moved[2][1])
-            print(f"switched {math.hypot(*(p - np.array(moved[2]))):.0f} m from the new item 3, "
-                  f"moved on {short:.0f} m from it")
-            assert short > 30.0, f"moved on {short:.0f} m from item 3: within reach of its radius"
-        finally:
-            link.close()
+        current = lambda: getattr(s.channel.latest.get("MISSION_CURRENT"), "seq", 0)  # noqa: E731
+        r = upload_all([UploadJob(vehicle, lambda _ap: Missions(old))], start=True, links=links)[0]
+        assert r.ok, r.error
+        # on its way to item 3, lined up on the leg from item 2, 250-350 m short of item 3
+        assert s.channel.wait_for(
+            lambda: current() == 3 and here()[0] > north[2][0] - 350.0, 300.0 / SPEEDUP + 20.0)
+        p = np.array(here())
+        r = upload_all([UploadJob(vehicle, lambda _ap: Missions(new), switch_to=3)], links=links)[0]
+        assert r.ok and r.extra["switched_to"] == 3, r.error
+        assert not clean_switch(p, np.array(north[2]), np.array(moved[2]), 10.0)
+        assert clean_switch(p, np.array(north[2]), np.array(moved[3]), 10.0)
+        assert s.channel.wait_for(lambda: current() == 4, 40.0 / SPEEDUP + 5.0), "never moved on"
+        x, y = here()
+        short = math.hypot(x - moved[2][0], y - moved[2][1])
+        print(f"switched {math.hypot(*(p - np.array(moved[2]))):.0f} m from the new item 3, "
+              f"moved on {short:.0f} m from it")
+        assert short > 30.0, f"moved on {short:.0f} m from item 3: within reach of its radius"
