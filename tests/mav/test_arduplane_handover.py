@@ -112,23 +112,22 @@ def test_arduplane_takes_a_new_mission_in_flight_at_the_hand_over_item():
         assert items and set(items) <= {2, 3, seq}, items  # no detour through other items
 
 
-def test_arduplane_passes_a_waypoint_short_when_its_new_leg_runs_across_the_way():
-    """The geometry `clean_switch` refuses, on the real vehicle: flying north to item 3, the
-    aircraft is switched to a new item 3 moved 20 m east. ArduPlane starts the leg at the old
-    item 3, so the new one's finish line runs north-south, along the aircraft's way: turning onto
-    the leg, the aircraft crosses it and moves on to item 4 far outside the 10 m acceptance
-    radius. The item after it (item 4, straight ahead) is a clean switch."""
-    from rendezvous.workflows.live_replan import clean_switch
-
+def switched_north(shifted: int, switch_to: int) -> tuple[np.ndarray, list[tuple[float, float]],
+                                                         tuple[float, float]]:
+    """One ArduPlane flying north through items 500 m apart, switched 250-350 m short of item 3
+    (the item it is flying to) to item `switch_to` of the same mission with item `shifted` moved
+    20 m east (acceptance radius 10 m): (its position at the switch, the new mission's points,
+    its position when it moved on from `switch_to`)."""
     scenario = load_scenario(ROOT / "configs" / "paper-v-arduplane.toml").first(1)
     x0, y0, h0 = (float(v) for v in scenario.uavs[0].position[:3])
     north = [(x0 + 500.0 * k, y0) for k in range(1, 8)]
-    old = [replace(it, param2=10.0) if k else it
-           for k, it in enumerate(waypoints(north, h0, scenario.origin))]
     moved = list(north)
-    moved[2] = (north[2][0], north[2][1] + 20.0)  # item 3, 20 m east
-    new = [replace(it, param2=10.0) if k else it
-           for k, it in enumerate(waypoints(moved, h0, scenario.origin))]
+    moved[shifted - 1] = (north[shifted - 1][0], north[shifted - 1][1] + 20.0)
+
+    def mission(points: list[tuple[float, float]]) -> list[MissionItem]:
+        return [replace(it, param2=10.0) if k else it
+                for k, it in enumerate(waypoints(points, h0, scenario.origin))]
+
     with holding_arduplane(scenario) as (vehicle, link, sysid):
         s = PymavlinkSession(link, sysid)
         s.connect(10.0)
@@ -140,19 +139,48 @@ def test_arduplane_passes_a_waypoint_short_when_its_new_leg_runs_across_the_way(
             return float(x), float(y)
 
         current = lambda: getattr(s.channel.latest.get("MISSION_CURRENT"), "seq", 0)  # noqa: E731
-        r = upload_all([UploadJob(vehicle, lambda _ap: Missions(old))], start=True, links=links)[0]
+        r = upload_all([UploadJob(vehicle, lambda _ap: Missions(mission(north)))], start=True,
+                       links=links)[0]
         assert r.ok, r.error
         # on its way to item 3, lined up on the leg from item 2, 250-350 m short of item 3
         assert s.channel.wait_for(
             lambda: current() == 3 and here()[0] > north[2][0] - 350.0, 300.0 / SPEEDUP + 20.0)
         p = np.array(here())
-        r = upload_all([UploadJob(vehicle, lambda _ap: Missions(new), switch_to=3)], links=links)[0]
-        assert r.ok and r.extra["switched_to"] == 3, r.error
-        assert not clean_switch(p, np.array(north[2]), np.array(moved[2]), 10.0)
-        assert clean_switch(p, np.array(north[2]), np.array(moved[3]), 10.0)
-        assert s.channel.wait_for(lambda: current() == 4, 40.0 / SPEEDUP + 5.0), "never moved on"
-        x, y = here()
-        short = math.hypot(x - moved[2][0], y - moved[2][1])
-        print(f"switched {math.hypot(*(p - np.array(moved[2]))):.0f} m from the new item 3, "
-              f"moved on {short:.0f} m from it")
-        assert short > 30.0, f"moved on {short:.0f} m from item 3: within reach of its radius"
+        r = upload_all([UploadJob(vehicle, lambda _ap: Missions(mission(moved)), switch_to=switch_to)],
+                       links=links)[0]
+        assert r.ok and r.extra["switched_to"] == switch_to, r.error
+        assert s.channel.wait_for(lambda: current() == switch_to + 1, 100.0 / SPEEDUP + 5.0), \
+            "never moved on"
+        return p, moved, here()
+
+
+def test_arduplane_passes_a_waypoint_short_when_its_new_leg_runs_across_the_way():
+    """The geometry `clean_switch` refuses, on the real vehicle: flying north to item 3, the
+    aircraft is switched to a new item 3 moved 20 m east. ArduPlane starts the leg at the old
+    item 3, so the new one's finish line runs north-south, along the aircraft's way: turning onto
+    the leg, the aircraft crosses it and moves on to item 4 far outside the 10 m acceptance
+    radius. The item after it (item 4, straight ahead) is a clean switch."""
+    from rendezvous.workflows.live_replan import clean_switch
+
+    p, moved, (x, y) = switched_north(3, 3)
+    old_target = np.array([moved[2][0], moved[2][1] - 20.0])
+    assert not clean_switch(p, old_target, np.array(moved[2]), 10.0)
+    assert clean_switch(p, old_target, np.array(moved[3]), 10.0)
+    short = math.hypot(x - moved[2][0], y - moved[2][1])
+    print(f"switched {math.hypot(*(p - np.array(moved[2]))):.0f} m from the new item 3, "
+          f"moved on {short:.0f} m from it")
+    assert short > 30.0, f"moved on {short:.0f} m from item 3: within reach of its radius"
+
+
+def test_arduplane_flies_a_clean_switch_to_its_waypoint():
+    """What `clean_switch` accepts, on the real vehicle: switched from the leg to item 3 to a new
+    item 4 moved 20 m east (its leg from the old item 3 runs within a few degrees of the
+    aircraft's way), the aircraft flies to it and moves on near the point."""
+    from rendezvous.workflows.live_replan import clean_switch
+
+    p, moved, (x, y) = switched_north(4, 4)
+    assert clean_switch(p, np.array(moved[2]), np.array(moved[3]), 10.0)
+    short = math.hypot(x - moved[3][0], y - moved[3][1])
+    print(f"switched {math.hypot(*(p - np.array(moved[3]))):.0f} m from the new item 4, "
+          f"moved on {short:.0f} m from it")
+    assert short <= 30.0, f"moved on {short:.0f} m from item 4"
