@@ -384,11 +384,11 @@ class LiveReplanner:
         if job.plan is None:
             return
         try:
-            from rendezvous.workflows.replan import mixed_plan, segments_track, shifted_plan
+            from rendezvous.workflows.replan import handover_segment, segments_track
 
             r = job.result
-            segment = mixed_plan(shifted_plan(job.plan, r.t_start, r.sub), r.sub, job.refused + job.reverted)
-            self.plan, self.segments = job.plan, [*self.segments, (r.t_start, segment)]
+            segment = handover_segment(job.plan, r, job.refused + job.reverted)
+            self.plan, self.segments = job.plan, [*self.segments, segment]
             self.partial_flown = bool(r.partial)
             self._plan_after_step = True
             if self.supervisor is not None:

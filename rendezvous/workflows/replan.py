@@ -269,6 +269,13 @@ def shifted_plan(plan: Plan, t_start: float, like: Plan) -> Plan:
     return Plan(scenario=like.scenario, status=plan.status, objective=plan.objective, trajectories=trs)
 
 
+def handover_segment(flown: Plan, r: Any, keep: list[int]) -> tuple[float, Plan]:
+    """(t_start, plan) of a hand-over of replan `r` for the planned track (`segments_track`):
+    `flown` (the plan flown from then on) from `r.t_start`, on the replan's time axis, the UAVs of
+    `keep` on their old trajectories."""
+    return r.t_start, mixed_plan(shifted_plan(flown, r.t_start, r.sub), r.sub, keep)
+
+
 def segments_track(plans: list[tuple[float, Plan]], dt: float) -> tuple[np.ndarray, np.ndarray]:
     """The planned continuous trajectories of a replanned flight: each plan's re-integrated track
     (`rendezvous.sim.report.planned_track` of its remaining part) from its start time on."""
@@ -394,8 +401,7 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
                         current = outcome.plan
                         partial_flown = r.partial
                         plan_after_step = step is not None
-                        segments.append((r.t_start, mixed_plan(shifted_plan(current, r.t_start, r.sub),
-                                                               r.sub, outcome.refused)))
+                        segments.append(handover_segment(current, r, outcome.refused))
                     pending = None
                 if fleet.t < next_check - 1e-9:
                     continue
