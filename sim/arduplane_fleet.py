@@ -37,7 +37,7 @@ from pathlib import Path
 from pymavlink.dialects.v20 import common as mavlink
 from rendezvous.mav.gcs.protocol import MavlinkLink, PymavlinkSession
 from rendezvous.mav.gcs.vehicles import save_vehicles
-from rendezvous.mav.links import mavlink_module, parse_link
+from rendezvous.mav.links import LinkOpenError, mavlink_module, parse_link
 from rendezvous.mav.missions.airspeed import eas_from_tas
 from rendezvous.mav.missions.geodesy import home_of, local_to_geodetic
 from rendezvous.planner.scenario import Scenario
@@ -57,6 +57,7 @@ MODE_NAMES = {0: "MANUAL", 1: "CIRCLE", 2: "STABILIZE", 5: "FBWA", 6: "FBWB", 10
 HOLD_DISTANCE = 60.0  # m off the loiter circle (horizontal) and ...
 HOLD_ALTITUDE = 15.0  # m off its altitude count as holding ...
 HOLD_SETTLE = 20.0  # s (simulated) in a row
+SERIAL1_TIMEOUT = 30.0  # s (ours) for ArduPlane to open SERIAL1 after SERIAL0
 NAVIGATION = {"NAVL1_PERIOD": 10.0}  # s (plane.parm: 15), see the module docstring
 
 
@@ -122,6 +123,25 @@ def command_int(session: PymavlinkSession, command: int, frame: int, params: tup
         if ack is not None:
             return int(ack.result)
     return None
+
+
+def open_serial1(instance: ArduPlaneInstance, timeout: float,
+                 stop: threading.Event | None = None) -> MavlinkLink:
+    """Our link (opened) to the instance's SERIAL1 (TCP 5762 + 10 N). ArduPlane opens it a little
+    after SERIAL0 (when its serial manager starts), so a refused connection is retried until
+    `timeout` s while the process lives; ArduPlaneError (with its output) if the process ended."""
+    link = parse_link(f"tcp:127.0.0.1:{instance.port + 2}")
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            return MavlinkLink(link).open()
+        except LinkOpenError:
+            if not instance.alive():
+                raise ArduPlaneError(f"ArduPlane exited with status {instance.process.returncode}: "
+                                     f"{instance.output_tail()}") from None
+            if time.monotonic() > deadline or (stop is not None and stop.is_set()):
+                raise
+            time.sleep(0.2)
 
 
 @dataclass
@@ -238,10 +258,9 @@ class ArduPlaneFleet:
         link = None
         try:
             assert a.instance is not None
-            port = a.instance.port + 2  # SERIAL1
-            link = MavlinkLink(parse_link(f"tcp:127.0.0.1:{port}"))
-            s = PymavlinkSession(link, a.uav, 1, f"UAV {a.uav}")
             a.stage = "connect"
+            link = open_serial1(a.instance, SERIAL1_TIMEOUT, self._stop)
+            s = PymavlinkSession(link, a.uav, 1, f"UAV {a.uav}")
             s.connect(30.0)
             a.stage = "boot"
             wait_mission_storage(s)

@@ -7,18 +7,32 @@ from __future__ import annotations
 import math
 import os
 import signal
+import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import pytest
 from rendezvous.mav.gcs.protocol import MavlinkLink, PymavlinkSession
 from rendezvous.mav.gcs.vehicles import load_vehicles
+from rendezvous.mav.links import LinkOpenError
 from rendezvous.mav.missions.geodesy import geodetic_to_local, home_of
 from rendezvous.planner.scenario import load_scenario
-from rendezvous.sim.arduplane import find_arduplane, why_no_arduplane
-from rendezvous.sim.arduplane_fleet import ArduPlaneFleetOptions, airspeed_band, fleet_parameters
+from rendezvous.sim.arduplane import (
+    ArduPlaneError,
+    ArduPlaneInstance,
+    claim_instance,
+    find_arduplane,
+    why_no_arduplane,
+)
+from rendezvous.sim.arduplane_fleet import (
+    ArduPlaneFleetOptions,
+    airspeed_band,
+    fleet_parameters,
+    open_serial1,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = ROOT / "configs" / "paper-v-j3cub.toml"
@@ -56,6 +70,48 @@ def test_fleet_parameters_tighten_the_navigation_and_take_overrides():
     p = fleet_parameters(s, 27.0, ArduPlaneFleetOptions(binary=Path("arduplane"),
                                                         params=(("NAVL1_PERIOD", 15.0), ("WP_RADIUS", 30.0))))
     assert p["NAVL1_PERIOD"] == 15.0 and p["WP_RADIUS"] == 30.0
+
+
+def stand_in(tmp_path: Path, seconds: float) -> ArduPlaneInstance:
+    """An instance record on a free instance number whose process is a real `sleep` (no ArduPlane)."""
+    proc = subprocess.Popen(["sleep", f"{seconds:g}"])
+    return ArduPlaneInstance(binary=Path("sleep"), instance=claim_instance(), system_id=1,
+                             workdir=tmp_path / "inst", process=proc)
+
+
+def test_serial1_is_retried_until_the_instance_opens_it(tmp_path):
+    inst = stand_in(tmp_path, 30.0)
+    server = socket.socket()
+    server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+
+    def listen_late() -> None:
+        time.sleep(1.0)
+        server.bind(("127.0.0.1", inst.port + 2))
+        server.listen(1)
+
+    late = threading.Thread(target=listen_late)
+    late.start()
+    try:
+        t0 = time.monotonic()
+        link = open_serial1(inst, 10.0)
+        assert 0.9 < time.monotonic() - t0 < 5.0 and link.conn is not None
+        link.close()
+        with pytest.raises(LinkOpenError, match="cannot open tcp:127.0.0.1"):  # nobody listens
+            open_serial1(stand_in(tmp_path, 30.0), 0.5)
+    finally:
+        late.join()
+        server.close()
+        inst.stop()
+
+
+def test_serial1_of_an_instance_that_ended_names_its_exit(tmp_path):
+    inst = stand_in(tmp_path, 0.0)
+    inst.process.wait(5.0)
+    try:
+        with pytest.raises(ArduPlaneError, match="ArduPlane exited with status 0"):
+            open_serial1(inst, 10.0)
+    finally:
+        inst.stop()
 
 
 @pytest.mark.slow
