@@ -115,7 +115,7 @@ def command_int(session: PymavlinkSession, command: int, frame: int, params: tup
     ml = mavlink_module()
     ch = session.channel
     p = [float(v) for v in params] + [0.0] * (4 - len(params))
-    ch.clear(frozenset({"COMMAND_ACK"}))
+    ch.clear(frozenset({"COMMAND_ACK"}), lambda m: int(m.command) == command)  # stale ones of it
     for _ in range(tries):
         ch.send(ml.MAVLink_command_int_message(ch.system_id, ch.component_id, frame, command, 0, 0,
                                                *p, int(x), int(y), float(z)))

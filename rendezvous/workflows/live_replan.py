@@ -504,7 +504,8 @@ class LiveReplanner:
             return self._hand_over({u: (self.missions[u], self.offsets[u], None) for u in back}, job)
 
         outcome = handover_outcome(self.plan, r.plan, r.k_start, {u: not errors[u] for u in changed},
-                                   self.plan.scenario.separation, restore, rec)
+                                   self.plan.scenario.separation, restore, rec,
+                                   holds_new=lambda u: job.holds.get(u) is job.missions[u])
         job.taken, job.refused, job.reverted, job.plan = (outcome.taken, outcome.refused, outcome.reverted,
                                                           outcome.plan)
 

@@ -218,13 +218,20 @@ class HandoverOutcome:
     taken: list[int]  # flying their new missions
     refused: list[int]  # on their old missions: they did not take the new one
     reverted: list[int]  # took the new one, given the old one back (the mixed plan not separated)
-    plan: Plan | None  # the plan flown from now on (the refused UAVs' old trajectories); None: unchanged
+    plan: Plan | None  # the plan flown from now on (the refused and reverted UAVs' old
+    # trajectories); None: unchanged
     separation: float  # m: the mixed plan's smallest distance at its nodes from the hand-over node
+
+    @property
+    def on_old(self) -> list[int]:
+        """The changed UAVs flying their old trajectories."""
+        return self.refused + self.reverted
 
 
 def handover_outcome(old: Plan, new: Plan, k_start: int, ok: dict[int, bool], separation: float,
                      restore: Callable[[list[int]], dict[int, str]],
-                     record: dict[str, Any]) -> HandoverOutcome:
+                     record: dict[str, Any],
+                     holds_new: Callable[[int], bool] | None = None) -> HandoverOutcome:
     """The outcome of a hand-over of `new` (from node `k_start` on) to the UAVs in `ok` (UAV id ->
     whether it took its new mission), the others flying `old`, and the missions given back.
 
@@ -232,14 +239,19 @@ def handover_outcome(old: Plan, new: Plan, k_start: int, ok: dict[int, bool], se
     it back to those that need it; it answers UAV id -> "" or what went wrong). The others keep
     their new ones if the mixed plan (`mixed_plan`: the refusing UAVs on `old`) keeps
     `separation` at its nodes from `k_start` on, and otherwise are given their old ones back too
-    (`restore`: the old plan was separated). `record` (a replan's report entry) gets
-    vehicles_refused, mixed_separation_m, vehicles_updated, vehicles_reverted (when any) and
-    restore_errors (when any)."""
+    (`restore`: the old plan was separated); one whose old mission cannot be given back flies its
+    new one, and the plan flown says so (`holds_new(uav)`: whether it still holds its new mission
+    after a give-back went wrong; None: every one that went wrong does). `record` (a replan's
+    report entry) gets vehicles_refused, mixed_separation_m, vehicles_updated, vehicles_reverted
+    (when any), restore_errors (when any) and flown_separation_m (when a reverting UAV kept its
+    new mission)."""
 
-    def give_back(uavs: list[int]) -> None:
-        failed = {str(u): e for u, e in restore(uavs).items() if e} if uavs else {}
+    def give_back(uavs: list[int]) -> list[int]:
+        """The UAVs of `uavs` whose old mission could not be given back."""
+        failed = {u: e for u, e in restore(uavs).items() if e} if uavs else {}
         if failed:
-            record.setdefault("restore_errors", {}).update(failed)
+            record.setdefault("restore_errors", {}).update({str(u): e for u, e in failed.items()})
+        return [u for u in uavs if u in failed and (holds_new is None or holds_new(u))]
 
     taken = [u for u, y in ok.items() if y]
     refused = [u for u, y in ok.items() if not y]
@@ -248,9 +260,15 @@ def handover_outcome(old: Plan, new: Plan, k_start: int, ok: dict[int, bool], se
     sep = node_separation(mixed, k_start)
     record.update(vehicles_refused=refused, mixed_separation_m=sep)
     if refused and sep < separation:
-        give_back(taken)
-        record.update(vehicles_updated=[], vehicles_reverted=taken)
-        return HandoverOutcome(taken=[], refused=refused, reverted=taken, plan=None, separation=sep)
+        kept = give_back(taken)  # these still fly their new missions
+        reverted = [u for u in taken if u not in kept]
+        record.update(vehicles_updated=kept, vehicles_reverted=reverted)
+        if not kept:
+            return HandoverOutcome(taken=[], refused=refused, reverted=reverted, plan=None, separation=sep)
+        mixed = mixed_plan(old, new, refused + reverted)
+        sep = node_separation(mixed, k_start)
+        record["flown_separation_m"] = sep  # what the vehicles fly now
+        return HandoverOutcome(taken=kept, refused=refused, reverted=reverted, plan=mixed, separation=sep)
     record["vehicles_updated"] = taken
     if not taken:  # every changed UAV flies its old mission: nothing of the replan is flown
         return HandoverOutcome(taken=[], refused=refused, reverted=[], plan=None, separation=sep)
@@ -401,7 +419,7 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
                         current = outcome.plan
                         partial_flown = r.partial
                         plan_after_step = step is not None
-                        segments.append(handover_segment(current, r, outcome.refused))
+                        segments.append(handover_segment(current, r, outcome.on_old))
                     pending = None
                 if fleet.t < next_check - 1e-9:
                     continue

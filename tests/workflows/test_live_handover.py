@@ -4,7 +4,8 @@ handed over while one vehicle refuses its new mission (it keeps its old one, is 
 other, the mixed plan not separated, is given its old mission back); an error in the bookkeeping
 after the uploads (the vehicles that switched are recorded as switched, the replan with the error,
 the plan flown and the supervisor's reference follow them); a vehicle refusing the switch to its
-verified new mission given its old one back; the output folder's replans/."""
+verified new mission given its old one back; one that cannot be given its old mission back flying
+(and the plan flown showing) its new one; the output folder's replans/."""
 
 from __future__ import annotations
 
@@ -67,12 +68,17 @@ class Live:
     """Two of our vehicles flying the plan's missions in AUTO (held still), reached as `fly --live`
     reaches a fleet, with the supervisor and the live replanner on them."""
 
-    def __init__(self, p, refuse: set[int]) -> None:
-        self.locked = False  # set: the vehicles in `refuse` refuse every mission item
+    def __init__(self, p, refuse: set[int], refuse_second: set[int] = frozenset()) -> None:
+        self.locked = False  # set: the vehicles in `refuse` refuse every mission item, those in
+        # `refuse_second` every one after their first mission
+        uploads = dict.fromkeys(refuse_second, 0)
 
         def validate(uav: int):
             def check(item, mission_type) -> int:
-                return MAV_MISSION_DENIED if self.locked and uav in refuse else MAV_MISSION_ACCEPTED
+                if self.locked and uav in refuse_second and item.seq == 0:
+                    uploads[uav] += 1
+                denied = uav in refuse or uploads.get(uav, 0) > 1
+                return MAV_MISSION_DENIED if self.locked and denied else MAV_MISSION_ACCEPTED
             return check
 
         home = home_of(p.scenario.origin)
@@ -138,8 +144,8 @@ class Live:
 def live(replanned):
     made: list[Live] = []
 
-    def make(refuse: set[int] = frozenset()) -> Live:
-        made.append(Live(replanned[0], set(refuse)))
+    def make(refuse: set[int] = frozenset(), refuse_second: set[int] = frozenset()) -> Live:
+        made.append(Live(replanned[0], set(refuse), set(refuse_second)))
         return made[-1]
 
     yield make
@@ -242,3 +248,26 @@ def test_a_vehicle_refusing_the_switch_is_given_its_old_mission_back(replanned, 
     assert compare_missions(rp.missions[2].items, lv.held(2), "generic") == []
     assert np.allclose(rp.plan.trajectory(1).states, p.trajectory(1).states)
     assert np.allclose(rp.plan.trajectory(2).states, r.plan.trajectory(2).states)
+
+
+def test_a_vehicle_that_cannot_be_given_its_old_mission_back_flies_its_new_one(replanned, live):
+    p, r = replanned
+    lv = live({2}, refuse_second={1})  # UAV 2 refuses its new mission, UAV 1 takes it, then
+    rp = lv.start(r)  # refuses its old one back
+    old = {u: list(m.items) for u, m in lv.missions.items()}
+    new1, cut = spliced(lv.missions[1], 0.0, timed_mission(r.sub, 1, lv.missions[1].options), r.t_start)
+    lv.set_current(1, next(k for k in range(cut, len(old[1])) if old[1][k].command == 16
+                           and not same_point(old[1], new1.items, k)))
+    rec = lv.fly(rp, r)
+    assert "error" not in rec and rec["vehicles_refused"] == [2]
+    # the mixed plan is not separated, so UAV 1 was to go back, and could not
+    assert rec["mixed_separation_m"] < p.scenario.separation
+    assert "1" in rec["restore_errors"] and rec["vehicles_reverted"] == []
+    assert rec["vehicles_updated"] == [1]
+    assert compare_missions(rp.missions[1].items, lv.held(1), "generic") == []  # its new one
+    assert compare_missions(old[2], lv.held(2), "generic") == []
+    # the plan flown says what each flies: UAV 1 its new trajectory, UAV 2 its old one
+    assert np.allclose(rp.plan.trajectory(1).states, r.plan.trajectory(1).states)
+    assert np.allclose(rp.plan.trajectory(2).states, p.trajectory(2).states)
+    assert rec["flown_separation_m"] == pytest.approx(node_separation(rp.plan, r.k_start))
+    assert len(rp.segments) == 2
