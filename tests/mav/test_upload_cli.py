@@ -249,22 +249,37 @@ def test_ctrl_c_is_one_line_and_leaves_no_output(tmp_path):
     """SIGINT to a real `rendezvous download` waiting for a vehicle: one line, status 130, no file."""
     import os
     import signal
+    import socket
     import subprocess
     import sys
     import time
 
     out = tmp_path / "m.mission.json"
+    silent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # a "vehicle" that never answers
+    silent.bind(("127.0.0.1", 0))
     proc = subprocess.Popen([sys.executable, "-m", "rendezvous.cli.main", "download", "--connection",
-                             f"udpout:127.0.0.1:{free_port()}", "--system-id", "1", "--format", "json",
-                             "--out", str(out), "--timeout", "30"],
+                             f"udpout:127.0.0.1:{silent.getsockname()[1]}", "--system-id", "1", "--format",
+                             "json", "--out", str(out), "--timeout", "30"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
     try:
-        time.sleep(2.0)
+        # interrupted while it waits for the vehicle (its first HEARTBEAT has arrived), not while
+        # Python is still starting (slow on a loaded machine)
+        silent.settimeout(0.5)
+        deadline = time.monotonic() + 60.0
+        while True:
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "the download never sent a HEARTBEAT in 60 s"
+            try:
+                silent.recv(65535)
+                break
+            except TimeoutError:
+                pass
         proc.send_signal(signal.SIGINT)
         stdout, stderr = proc.communicate(timeout=10)
     finally:
         proc.kill()
+        silent.close()
     assert proc.returncode == 130 and stderr == "rendezvous: interrupted\n", stderr
     assert list(tmp_path.iterdir()) == []
 
