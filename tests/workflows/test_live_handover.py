@@ -172,9 +172,15 @@ def test_a_vehicle_refusing_its_new_mission_keeps_the_old_one(replanned, live, t
     assert compare_missions(old[1], lv.held(1), "generic") == []
     assert rp.plan is p and rp.missions == lv.missions and len(rp.segments) == 1
     # the supervisor's commands and the hand-over's on the same vehicles: every ack counted
-    time.sleep(0.5)
-    for u, tr in lv.supervisor.tracks.items():
-        lv.supervisor._drain(u, tr)
+    tracks = lv.supervisor.tracks
+    deadline = time.monotonic() + 10.0  # the last acks may still be on their way (a loaded machine)
+    while True:
+        for u, tr in tracks.items():
+            lv.supervisor._drain(u, tr)
+        if all(tr.acked + tr.refused == tr.sent for tr in tracks.values()) or time.monotonic() > deadline:
+            break
+        time.sleep(0.05)
+    for u, tr in tracks.items():
         assert tr.sent > 0 and tr.acked + tr.refused == tr.sent, (u, tr.sent, tr.acked, tr.refused)
     # the output folder: the missions sent and the plan flown after the hand-over (unchanged)
     out = rp.write_outputs(tmp_path)
