@@ -96,8 +96,12 @@ def test_arduplane_takes_a_new_mission_in_flight_at_the_hand_over_item():
             x, y, _ = geodetic_to_local(m.lat / 1e7, m.lon / 1e7, m.alt / 1e3, scenario.origin)
             return math.hypot(float(x) - target[0], float(y) - target[1])
 
-        d0 = distance()
-        time.sleep(15.0 / SPEEDUP)  # 15 s of flight
+        def boot_s() -> float:
+            return s.channel.latest["GLOBAL_POSITION_INT"].time_boot_ms / 1000.0
+
+        d0, b0 = distance(), boot_s()
+        # 15 s of flight on the vehicle's clock (a loaded machine runs the SITL slower than SPEEDUP)
+        assert s.channel.wait_for(lambda: boot_s() >= b0 + 15.0, 60.0), "the vehicle's clock stopped"
         d1 = distance()
         assert d0 - d1 > 200.0, f"not flying to the hand-over item: {d0:.0f} m -> {d1:.0f} m"
         assert getattr(s.channel.latest.get("MISSION_CURRENT"), "seq", None) == seq
