@@ -89,7 +89,7 @@ def test_params_from_vehicle_values():
         Px4Params.from_values({"FW_AIRSPD_MIN": 20.0, "FW_AIRSPD_MAX": 10.0})
 
 
-def _mission_state(control, expect: int, wait: float = 4.0) -> int:
+def _mission_state(control, expect: int, wait: float = 10.0) -> int:
     """MISSION_CURRENT.mission_state once PX4 has checked the new mission (1: no valid mission,
     2: valid, not started): `expect` as soon as it is reported, else what it is after `wait` s."""
     end = time.monotonic() + wait
@@ -119,8 +119,11 @@ def test_real_px4_rejects_without_landing_and_accepts_pattern_or_parameter(plan,
         assert _mission_state(control, 1) == 1  # ... but not valid for PX4 (MIS_TKO_LAND_REQ 2)
         t0 = time.monotonic()
         assert control.command(300, 0, 0) == 2  # MISSION_START denied
-        time.sleep(0.5)
-        assert any("No valid mission" in t for t in control.texts_since(t0))
+        denied = lambda: any("No valid mission" in t for t in control.texts_since(t0))  # noqa: E731
+        deadline = time.monotonic() + 5.0  # its STATUSTEXT may come a little after the ack
+        while not denied() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert denied()
 
         code, out, err = run_cli(*upload, "--px4-landing", "pattern")
         assert code == 0, err
