@@ -17,10 +17,22 @@ from rendezvous.mav.links import parse_link
 ROOT = Path(__file__).resolve().parents[2]
 
 
+def _ephemeral_low() -> int:
+    """The first port the kernel hands out on its own (bind to 0, connect, sendto)."""
+    try:
+        return int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 32768
+
+
 def free_base_port(n: int) -> int:
-    """A base port with n free consecutive UDP ports on 127.0.0.1."""
+    """A base port with n free consecutive UDP ports on 127.0.0.1, below the ephemeral range: the
+    `rendezvous sitl` child binds them seconds later, and meanwhile no socket bound to port 0
+    (anywhere on the machine) can be given one of them."""
+    top = min(40000, _ephemeral_low()) - n
+    top = top if top > 20000 else 40000  # an unusual range: as before
     for _ in range(50):
-        base = random.randint(20000, 40000)
+        base = random.randint(20000, top)
         socks = []
         try:
             for k in range(n):
