@@ -118,7 +118,7 @@ def test_arduplane_takes_a_new_mission_in_flight_at_the_hand_over_item():
 
 def switched_north(shifted: int, switch_to: int) -> tuple[np.ndarray, list[tuple[float, float]],
                                                          tuple[float, float]]:
-    """One ArduPlane flying north through items 500 m apart, switched 250-350 m short of item 3
+    """One ArduPlane flying north through items 500 m apart, switched 100-400 m short of item 3
     (the item it is flying to) to item `switch_to` of the same mission with item `shifted` moved
     20 m east (acceptance radius 10 m): (its position at the switch, the new mission's points,
     its position when it moved on from `switch_to`)."""
@@ -146,13 +146,16 @@ def switched_north(shifted: int, switch_to: int) -> tuple[np.ndarray, list[tuple
         r = upload_all([UploadJob(vehicle, lambda _ap: Missions(mission(north)))], start=True,
                        links=links)[0]
         assert r.ok, r.error
-        # on its way to item 3, lined up on the leg from item 2, 250-350 m short of item 3
+        # on its way to item 3, lined up on the leg from item 2, 400 m short of item 3; the
+        # upload and the switch take a few hundred ms, in which it flies on (about 270 m a
+        # second of ours at SPEEDUP 10)
         assert s.channel.wait_for(
-            lambda: current() == 3 and here()[0] > north[2][0] - 350.0, 300.0 / SPEEDUP + 20.0)
-        p = np.array(here())
+            lambda: current() == 3 and here()[0] > north[2][0] - 400.0, 300.0 / SPEEDUP + 20.0)
         r = upload_all([UploadJob(vehicle, lambda _ap: Missions(mission(moved)), switch_to=switch_to)],
                        links=links)[0]
         assert r.ok and r.extra["switched_to"] == switch_to, r.error
+        p = np.array(here())  # where it was switched
+        assert 100.0 < north[2][0] - p[0] < 400.0, f"switched {north[2][0] - p[0]:.0f} m short of item 3"
         assert s.channel.wait_for(lambda: current() == switch_to + 1, 100.0 / SPEEDUP + 5.0), \
             "never moved on"
         return p, moved, here()
