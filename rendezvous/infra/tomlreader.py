@@ -20,6 +20,9 @@ from rendezvous.infra.errors import ScenarioError
 
 _MISSING = object()
 SIMILAR = 0.75  # difflib ratio above which an unknown key is taken for a misspelling of a known one
+# No quantity of a scenario or vehicles file (metres, seconds, m/s, degrees) is near this; larger
+# magnitudes would overflow the planner's squares and products instead of being refused.
+MAGNITUDE = 1e9
 
 
 def _describe(value: Any) -> str:
@@ -36,6 +39,14 @@ def _describe(value: Any) -> str:
 
 def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _is_finite(value: Any) -> bool:
+    return _is_number(value) and math.isfinite(float(value))
+
+
+def _within() -> str:
+    return f"within +-{MAGNITUDE:g}"
 
 
 class TableReader:
@@ -99,9 +110,12 @@ class TableReader:
     def _check_number(self, name: str, value: Any, *, minimum: float | None = None,
                       maximum: float | None = None, positive: bool = False,
                       what: str = "a number") -> float:
-        if not _is_number(value) or not math.isfinite(float(value)):
+        if not _is_finite(value):
             raise self.error(name, f"expected {what}, got {_describe(value)}")
         value = float(value)
+        if abs(value) > MAGNITUDE:
+            kind = "a positive number" if positive else what
+            raise self.error(name, f"expected {kind} {_within()}, got {value:g}")
         if positive and value <= 0.0:
             raise self.error(name, f"expected a positive number, got {value:g}")
         if minimum is not None and value < minimum:
@@ -136,8 +150,10 @@ class TableReader:
         if not isinstance(value, (list, tuple)) or len(value) not in lengths:
             raise self.error(name, f"expected a list of {want}, got {_describe(value)}")
         for i, item in enumerate(value):
-            if not _is_number(item) or not math.isfinite(float(item)):
+            if not _is_finite(item):
                 raise self.error(f"{name}[{i}]", f"expected a number, got {_describe(item)}")
+            if abs(float(item)) > MAGNITUDE:
+                raise self.error(f"{name}[{i}]", f"expected a number {_within()}, got {float(item):g}")
         return tuple(float(v) for v in value)
 
     def interval(self, name: str, default: Any = _MISSING, *, positive: bool = False) -> tuple[float, float]:
@@ -163,8 +179,11 @@ class TableReader:
                 raise self.error(f"{name}[{i}]", f"expected a list of {want} numbers, got "
                                                  f"{_describe(row)}")
             for j, item in enumerate(row):
-                if not _is_number(item):
+                if not _is_finite(item):
                     raise self.error(f"{name}[{i}][{j}]", f"expected a number, got {_describe(item)}")
+                if abs(float(item)) > MAGNITUDE:
+                    raise self.error(f"{name}[{i}][{j}]", f"expected a number {_within()}, got "
+                                                          f"{float(item):g}")
             rows.append(tuple(float(v) for v in row))
         return rows
 

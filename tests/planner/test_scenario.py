@@ -148,6 +148,22 @@ BAD_CASES = {
     "starts inside an obstacle": (lambda d: d["uavs"][0].__setitem__("position",
                                                                      [3000.0, 2700.0, 500.0]),
                                   "uavs[0].position", "inside obstacles[0]"),
+    "nan in a table of rows": (lambda d: d.__setitem__("formation", {
+        "shape": "custom", "offsets": [[0.0, 0.0], [float("nan"), -60.0], [90.0, -60.0],
+                                       [-180.0, -120.0], [180.0, -120.0], [-270.0, -180.0],
+                                       [270.0, -180.0]]}),
+                               "formation.offsets[1][0]", "expected a number, got nan"),
+    "inf in a table of rows": (lambda d: d.__setitem__("formation", {
+        "shape": "custom", "offsets": [[0.0, 0.0], [-90.0, -60.0], [90.0, float("inf")],
+                                       [-180.0, -120.0], [180.0, -120.0], [-270.0, -180.0],
+                                       [270.0, -180.0]]}),
+                               "formation.offsets[2][1]", "expected a number, got inf"),
+    "huge number in a list": (lambda d: d["limits"].__setitem__("speed", [20.0, 1e300]),
+                              "limits.speed[1]", "expected a number within"),
+    "huge wind": (lambda d: d.__setitem__("wind", {"velocity": [1e300, 0.0]}),
+                  "wind.velocity[0]", "expected a number within"),
+    "huge scalar": (lambda d: d["zone"].__setitem__("radius", 1e300), "zone.radius",
+                    "expected a positive number within"),
 }
 
 
@@ -163,6 +179,16 @@ def test_bad_input_is_one_clear_message_and_status_2(tmp_path, run_cli, case):
     assert code == 2
     assert "Traceback" not in stderr and stderr.count("\n") == 1 and key in stderr
     assert not (tmp_path / "out" / "assignment.json").exists()
+
+
+@pytest.mark.parametrize("edit", [lambda d: d["limits"].__setitem__("speed", [20.0, 1e300]),
+                                  lambda d: d.__setitem__("wind", {"velocity": [1e300, 0.0]})])
+def test_huge_numbers_are_refused_by_plan_without_a_traceback(tmp_path, run_cli, edit):
+    path = _mutated(tmp_path, edit)
+    code, _, stderr = run_cli("plan", path, "--out", tmp_path / "out", "--quiet")
+    assert code == 2 and "Traceback" not in stderr and stderr.count("\n") == 1, stderr
+    assert str(path) in stderr and "expected a number within" in stderr
+    assert not (tmp_path / "out").exists()
 
 
 def test_unreadable_files(tmp_path, run_cli):
