@@ -65,9 +65,11 @@ def load_spec(scenario_path: Path, dispersions_path: Path | None, seed: int | No
         scenario_dispersions,
     )
     from rendezvous.planner.scenario import load_scenario
+    from rendezvous.sim.aircraft import resolve_airframe
     from rendezvous.workflows.campaign_run import CampaignSpec
 
     scenario = load_scenario(scenario_path)
+    resolve_airframe(scenario.sim.airframe, scenario_path)  # before any run is started
     if dispersions_path is not None:
         d = load_dispersions_file(dispersions_path)
     else:

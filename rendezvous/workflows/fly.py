@@ -174,6 +174,9 @@ def fly(scenario: Scenario, out: str | Path, plan: Plan | None = None, plan_opti
     o = options or FlyOptions()
     out = Path(out)
     check_output_dir(out, "output folder")  # before any work
+    from rendezvous.sim.aircraft import resolve_airframe
+
+    resolve_airframe(scenario.sim.airframe, scenario.source)  # SimError (exit 2) before planning
     if o.wind is not None and math.hypot(*o.wind) >= scenario.limits.speed[0]:
         raise InputError(None, "--wind", f"{math.hypot(*o.wind):g} m/s is at or above the UAVs' minimum "
                                          f"airspeed ({scenario.limits.speed[0]:g} m/s, limits.speed): "

@@ -404,3 +404,13 @@ def test_a_wind_no_aircraft_can_fly_is_refused_before_flying(flown, tmp_path):
     assert code == 2 and len(stderr.strip().splitlines()) == 1
     assert "--wind: 120 m/s is at or above the UAVs' minimum airspeed (20 m/s" in stderr
     assert not (tmp_path / "w").exists()
+
+
+def test_an_unknown_airframe_is_refused_before_planning(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(V_CONFIG.read_text().replace('airframe = "J3Cub"', 'airframe = "Nope"'))
+    out = tmp_path / "out"
+    code, stdout, stderr = run("fly", bad, "--out", out, "--quiet")
+    assert code == 2 and len(stderr.strip().splitlines()) == 1, stderr
+    assert f"{bad}: sim.airframe: unknown airframe 'Nope'" in stderr and "planning" not in stdout
+    assert not out.exists()

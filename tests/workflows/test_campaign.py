@@ -208,3 +208,14 @@ def test_nominal_mode_with_a_uav_lost_in_flight():
     sep = float(np.linalg.norm(p[:, 0] - p[:, 1], axis=1).min())  # the pair, until the loss
     assert r["min_separation_m"]["value"] == pytest.approx(sep, rel=1e-9)
     assert r["checks"]["separation"]["pass"] == (sep >= 100.0)
+
+
+def test_an_unknown_airframe_is_refused_before_any_run(tmp_path, run_cli):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(PAIR.read_text().replace('airframe = "J3Cub"', 'airframe = "Nope"'))
+    out = tmp_path / "out"
+    code, _, stderr = run_cli("campaign", bad, "--runs", "1", "--out", out, "--workers", "1",
+                              "--quiet")
+    assert code == 2 and stderr.count("\n") == 1, stderr
+    assert f"{bad}: sim.airframe: unknown airframe 'Nope'" in stderr
+    assert not out.exists()
