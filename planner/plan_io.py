@@ -160,9 +160,15 @@ def plan_from_json(data: Any, source: str = "<plan>") -> Plan:
         for key in ("id", "point", "t", *STATE_KEYS, *CONTROL_KEYS):
             if key not in u:
                 raise PlanError(source, f"{where}.{key}", "missing")
+        for key in ("id", "point"):
+            if not isinstance(u[key], int) or isinstance(u[key], bool):
+                raise PlanError(source, f"{where}.{key}", f"expected an integer, got {u[key]!r}")
         arrays = {}
         for key in ("t", *STATE_KEYS, *CONTROL_KEYS):
-            arr = np.asarray(u[key], dtype=float) if isinstance(u[key], list) else None
+            try:
+                arr = np.asarray(u[key], dtype=float) if isinstance(u[key], list) else None
+            except (TypeError, ValueError):
+                arr = None
             if arr is None or arr.shape != (k1,) or not np.all(np.isfinite(arr)):
                 raise PlanError(source, f"{where}.{key}", f"expected {k1} finite numbers "
                                                           f"(intervals + 1)")
@@ -178,9 +184,14 @@ def plan_from_json(data: Any, source: str = "<plan>") -> Plan:
     known = {"format", "scenario", "origin", "rendezvous_time", "intervals", "status", "objective",
              "assignment", "iterations", "timing", "uavs"}
     info = PlanInfo.from_json({k: v for k, v in data.items() if k not in known})
+    iterations = data.get("iterations", [])
+    if not isinstance(iterations, list):
+        raise PlanError(source, "iterations", f"expected a list, got {type(iterations).__name__}")
+    timing = data.get("timing", {})
+    if not isinstance(timing, dict):
+        raise PlanError(source, "timing", f"expected an object, got {type(timing).__name__}")
     return Plan(scenario=scenario, status=status, objective=objective, trajectories=trajectories,
-                iterations=list(data.get("iterations", [])), timing=dict(data.get("timing", {})),
-                info=info)
+                iterations=list(iterations), timing=dict(timing), info=info)
 
 
 def load_plan(path: str | Path) -> Plan:

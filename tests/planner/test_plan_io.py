@@ -71,3 +71,30 @@ def test_a_plan_is_frozen_and_takes_its_status_as_the_json_string(configs):
         again.status = PlanStatus.SOLVER_FAILED
     with pytest.raises(ValueError):
         Plan(scenario=s, status="infeasible", objective=0.0, trajectories=p.trajectories)
+
+
+def _edited(edit):  # noqa: ANN001
+    data = json.loads((DATA / "plan-converged.json").read_text())
+    edit(data)
+    return data
+
+
+@pytest.mark.parametrize("edit, key", [
+    (lambda d: d["uavs"][0]["x"].__setitem__(3, "a"), "uavs[0].x"),
+    (lambda d: d["uavs"][0]["u1"].__setitem__(0, {"a": 1}), "uavs[0].u1"),
+    (lambda d: d["uavs"][0].__setitem__("point", "P2"), "uavs[0].point"),
+    (lambda d: d["uavs"][0].__setitem__("point", None), "uavs[0].point"),
+    (lambda d: d["uavs"][0].__setitem__("id", [1]), "uavs[0].id"),
+    (lambda d: d.__setitem__("timing", None), "timing"),
+    (lambda d: d.__setitem__("iterations", 3), "iterations"),
+])
+def test_a_hand_edited_plan_of_wrong_shapes_is_refused_naming_the_field(tmp_path, run_cli, edit, key):
+    data = _edited(edit)
+    with pytest.raises(PlanError) as err:
+        plan_from_json(data, "plan.json")
+    assert err.value.key == key, str(err.value)
+    (tmp_path / "plan.json").write_text(json.dumps(data))
+    code, _, stderr = run_cli("export", tmp_path / "plan.json", "--out", tmp_path / "out")
+    assert code == 2 and stderr.count("\n") == 1 and "Traceback" not in stderr, stderr
+    assert f"{tmp_path / 'plan.json'}: {key}: expected" in stderr
+    assert not (tmp_path / "out").exists()
