@@ -107,6 +107,15 @@ def plan_options_from_args(args: argparse.Namespace) -> Any:
                        max_assignments=args.max_assignments)
 
 
+def check_out(out: Path, names: tuple[str, ...]) -> None:
+    """`out` can take the verb's files (a folder, none of `names` a folder in it): before any work."""
+    from rendezvous.infra.output import check_output_dir, check_output_file
+
+    check_output_dir(out, "output folder")
+    for name in names:
+        check_output_file(out / name)
+
+
 def cmd_assign(args: argparse.Namespace) -> int:
     import time
 
@@ -116,6 +125,7 @@ def cmd_assign(args: argparse.Namespace) -> int:
     from rendezvous.plots.plan import plot_assignment
     from rendezvous.workflows.plan import assignment_json, assignment_table
 
+    check_out(args.out, ("assignment.json", "assignment.png"))
     scenario = load_scenario(args.scenario)
     t0 = time.perf_counter()
     result = assign(scenario, args.solver)
@@ -133,6 +143,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     from rendezvous.planner.scenario import load_scenario
     from rendezvous.workflows.plan import plan_summary, run_plan, write_plan_outputs
 
+    check_out(args.out, ("plan.json", "plan.png"))
     scenario = load_scenario(args.scenario)
     options = plan_options_from_args(args)
     plan = run_plan(scenario, options, args.quiet)

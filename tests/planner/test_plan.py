@@ -208,3 +208,25 @@ def test_an_scp_stopped_on_a_settled_objective_delivers_the_fine_check_of_its_pl
     assert low.status == "converged" and low.iterations[-1].get("settled") is True
     fresh = fine_check(s, a.points, low.nominal.states, low.nominal.controls, 0.05)
     assert fresh.summary() == low.check.summary()
+
+
+@pytest.mark.parametrize("verb", ["plan", "assign"])
+def test_an_unusable_out_is_refused_before_any_work(configs, tmp_path, run_cli, verb):
+    a_file = tmp_path / "a-file"
+    a_file.write_text("keep")
+    for out, words in ((a_file, "is a file, not a folder"), (a_file / "sub", "is a file")):
+        code, stdout, err = run_cli(verb, configs / "paper-v.toml", "--out", out, "--quiet"
+                                    if verb == "plan" else "--solver=hungarian")
+        assert code == 2 and err.count("\n") == 1 and "Traceback" not in err, err
+        assert str(out) in err and words in err and "objective" not in stdout
+    assert a_file.read_text() == "keep"
+
+
+def test_a_folder_in_place_of_plan_png_keeps_the_earlier_plan(configs, tmp_path, run_cli):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "plan.json").write_text("earlier")
+    (out / "plan.png").mkdir()
+    code, _, err = run_cli("plan", configs / "paper-v.toml", "--out", out, "--quiet")
+    assert code == 2 and err.count("\n") == 1 and "plan.png" in err, err
+    assert (out / "plan.json").read_text() == "earlier"
