@@ -110,6 +110,8 @@ def load_vehicles(path: str | Path) -> list[Vehicle]:
         text = path.read_text(encoding="utf-8").removeprefix("\ufeff")
     except FileNotFoundError:
         raise VehiclesError(path, None, "no such file") from None
+    except UnicodeDecodeError:
+        raise VehiclesError(path, None, "expected a UTF-8 text file (TOML)") from None
     except OSError as exc:
         raise VehiclesError(path, None, f"cannot read: {exc.strerror or exc}") from None
     try:

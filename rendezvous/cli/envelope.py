@@ -93,6 +93,10 @@ def cmd_envelope(args: argparse.Namespace) -> int:
                                             f"written next to it), got {args.out}")
         if args.out.is_dir():
             raise InputError(None, "--out", f"expected a file name, got the directory {args.out}")
+        from rendezvous.infra.output import check_output_file
+
+        for path in (args.out, args.out.with_suffix(".json"), args.out.with_suffix(".png")):
+            check_output_file(path, "envelope file")  # before measuring
     env = _measure(args, args.quiet)
     from rendezvous.workflows.envelope import envelope_toml, write_envelope
 

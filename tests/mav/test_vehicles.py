@@ -111,3 +111,13 @@ def test_a_byte_order_mark_is_accepted(tmp_path):
     p.write_bytes(b"\xef\xbb\xbf" + b'[[vehicles]]\nuav = 1\nconnection = "udpout:127.0.0.1:14560"\n'
                   b"system_id = 1\n")
     assert [v.uav for v in load_vehicles(p)] == [1]
+
+
+def test_a_binary_vehicles_file_is_one_line_and_exit_2(tmp_path, run_cli):
+    p = tmp_path / "vehicles.toml"
+    p.write_bytes(b"\xb9\x00\xff garbage")
+    with pytest.raises(VehiclesError, match="UTF-8"):
+        load_vehicles(p)
+    code, _, err = run_cli("download", "--vehicles", p, "--uav", "1", "--format", "qgc",
+                           "--out", tmp_path / "m.plan")
+    assert code == 2 and err.count("\n") == 1 and str(p) in err and "Traceback" not in err

@@ -319,3 +319,12 @@ def test_another_airframe_gets_a_consistent_envelope(tmp_path):
     assert all(c.run is not None and c.run.ok for c in env.cells)
     assert np.all(env.e_max > 0.3) and np.all(env.e_min < -0.3)
     assert env.climb.climb_rate > 2.0 and env.climb.sink_rate > 1.0
+
+
+def test_out_under_a_file_is_refused_before_measuring(run_cli, tmp_path):
+    a_file = tmp_path / "a-file"
+    a_file.write_text("keep")
+    code, _, stderr = run_cli("envelope", "J3Cub", "--out", a_file / "env.toml", "--quiet")
+    assert code == 2 and stderr.count("\n") == 1 and "Traceback" not in stderr, stderr
+    assert str(a_file) in stderr and "is a file, not a folder" in stderr
+    assert a_file.read_text() == "keep"
