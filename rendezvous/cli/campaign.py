@@ -89,6 +89,9 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 
     if args.address and args.engine != "ray":
         raise InputError(None, "--address", "a Ray cluster address needs --engine ray")
+    from rendezvous.infra.output import check_output_dir
+
+    check_output_dir(args.out, "campaign folder")  # before any run
     spec = load_spec(args.scenario, args.dispersions, args.seed, args.mavlink)
     if args.replay is not None:
         out = args.out / "replay" / f"run-{args.replay:06d}"

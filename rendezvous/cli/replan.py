@@ -21,10 +21,12 @@ HANDOVERS = ("mavlink", "in-process")  # rendezvous.workflows.replan.HANDOVERS
 
 
 def cmd_fly_replan(args: argparse.Namespace) -> int:
+    from rendezvous.infra.output import check_output_dir
     from rendezvous.planner.scenario import load_scenario
     from rendezvous.sim.report import check_lines, failure_lines
     from rendezvous.workflows.replan import ReplanLoopOptions, fly_replanning
 
+    check_output_dir(args.out, "output folder")  # before any work
     s = load_scenario(args.scenario)
     step = (args.wind_step[0], (args.wind_step[1], args.wind_step[2])) if args.wind_step else None
     o = ReplanLoopOptions(enabled=not args.no_replan, wind=tuple(args.wind) if args.wind else None,

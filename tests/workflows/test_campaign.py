@@ -219,3 +219,13 @@ def test_an_unknown_airframe_is_refused_before_any_run(tmp_path, run_cli):
     assert code == 2 and stderr.count("\n") == 1, stderr
     assert f"{bad}: sim.airframe: unknown airframe 'Nope'" in stderr
     assert not out.exists()
+
+
+@pytest.mark.parametrize("extra", [("--runs", "1"), ("--replay", "0")])
+def test_out_that_is_a_file_is_refused_before_any_run(tmp_path, run_cli, extra):
+    a_file = tmp_path / "a-file"
+    a_file.write_text("keep")
+    code, _, stderr = run_cli("campaign", PAIR, *extra, "--out", a_file, "--workers", "1", "--quiet")
+    assert code == 2 and stderr.count("\n") == 1 and "Traceback" not in stderr, stderr
+    assert str(a_file) in stderr and "is a file, not a folder" in stderr
+    assert a_file.read_text() == "keep"

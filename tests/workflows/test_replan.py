@@ -255,3 +255,13 @@ def test_a_mission_handed_over_mavlink_starts_at_its_first_item_on_its_own_clock
             assert starts[-1][2] == first_seq(new[u])
             assert v.mission_seq < seq_before[u]
             assert v.autopilot.tau == pytest.approx(0.0, abs=0.05)
+
+
+def test_fly_replan_out_that_is_a_file_is_refused_before_flying(run_cli, tmp_path):
+    a_file = tmp_path / "a-file"
+    a_file.write_text("keep")
+    code, _, err = run_cli("fly-replan", config_path("paper-v-j3cub.toml"), "--out", a_file,
+                           "--quiet")
+    assert code == 2 and err.count("\n") == 1 and "Traceback" not in err, err
+    assert str(a_file) in err and "is a file, not a folder" in err
+    assert a_file.read_text() == "keep"
