@@ -65,9 +65,11 @@ def load_spec(scenario_path: Path, dispersions_path: Path | None, seed: int | No
         scenario_dispersions,
     )
     from rendezvous.planner.scenario import load_scenario
+    from rendezvous.sim.aircraft import resolve_airframe
     from rendezvous.workflows.campaign_run import CampaignSpec
 
     scenario = load_scenario(scenario_path)
+    resolve_airframe(scenario.sim.airframe, scenario_path)  # before any run is started
     if dispersions_path is not None:
         d = load_dispersions_file(dispersions_path)
     else:
@@ -87,6 +89,9 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 
     if args.address and args.engine != "ray":
         raise InputError(None, "--address", "a Ray cluster address needs --engine ray")
+    from rendezvous.infra.output import check_output_dir
+
+    check_output_dir(args.out, "campaign folder")  # before any run
     spec = load_spec(args.scenario, args.dispersions, args.seed, args.mavlink)
     if args.replay is not None:
         out = args.out / "replay" / f"run-{args.replay:06d}"

@@ -208,3 +208,24 @@ def test_nominal_mode_with_a_uav_lost_in_flight():
     sep = float(np.linalg.norm(p[:, 0] - p[:, 1], axis=1).min())  # the pair, until the loss
     assert r["min_separation_m"]["value"] == pytest.approx(sep, rel=1e-9)
     assert r["checks"]["separation"]["pass"] == (sep >= 100.0)
+
+
+def test_an_unknown_airframe_is_refused_before_any_run(tmp_path, run_cli):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(PAIR.read_text().replace('airframe = "J3Cub"', 'airframe = "Nope"'))
+    out = tmp_path / "out"
+    code, _, stderr = run_cli("campaign", bad, "--runs", "1", "--out", out, "--workers", "1",
+                              "--quiet")
+    assert code == 2 and stderr.count("\n") == 1, stderr
+    assert f"{bad}: sim.airframe: unknown airframe 'Nope'" in stderr
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("extra", [("--runs", "1"), ("--replay", "0")])
+def test_out_that_is_a_file_is_refused_before_any_run(tmp_path, run_cli, extra):
+    a_file = tmp_path / "a-file"
+    a_file.write_text("keep")
+    code, _, stderr = run_cli("campaign", PAIR, *extra, "--out", a_file, "--workers", "1", "--quiet")
+    assert code == 2 and stderr.count("\n") == 1 and "Traceback" not in stderr, stderr
+    assert str(a_file) in stderr and "is a file, not a folder" in stderr
+    assert a_file.read_text() == "keep"
