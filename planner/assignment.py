@@ -158,7 +158,7 @@ def assign(scenario: Scenario, solver: str = "hungarian",
 
 def _constrained(lengths: np.ndarray, forced: dict[int, int], forbidden: set[tuple[int, int]]
                  ) -> tuple[tuple[int, ...], float] | None:
-    big = 1e12
+    big = max(1e12, 1e3 * float(np.sum(np.abs(lengths))))  # beyond any assignment's total
     c = lengths.copy()
     for i, j in forbidden:
         c[i, j] = big

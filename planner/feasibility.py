@@ -7,6 +7,8 @@ of its earliest arrival at the nearest point, how much path it must stretch to a
 the minimum speed, and every fatal finding:
 
 - a rendezvous time shorter than some UAV needs to reach the zone;
+- a rendezvous time shorter than some UAV needs to turn to the final course at its largest course
+  rate (lateral acceleration limit over the lowest airspeed);
 - two UAVs starting closer than the separation (coincident starts included);
 - no placement of the formation inside the zone that keeps every point out of every obstacle;
 - a planned wind at or above the minimum planning airspeed;
@@ -119,6 +121,21 @@ def lower_bounds(scenario: Scenario) -> np.ndarray:
     return np.maximum(horizontal, vertical)
 
 
+def turn_bounds(scenario: Scenario) -> np.ndarray:
+    """(N,) s: no trajectory turns UAV i from its start course to the final course sooner. The
+    course rate is u2 / (V cos gamma), so at most u2_max / (V_min cos gamma_max); V_min is taken
+    1 m/s and gamma_max 0.02 rad beyond their bands, which the plans may overshoot between nodes."""
+    s = scenario
+    lim = s.limits
+    u2 = min(abs(lim.accel_min[1]), abs(lim.accel_max[1]))
+    gmax = min(max(abs(lim.flight_path_angle[0]), abs(lim.flight_path_angle[1])) + 0.02, 1.5)
+    v_low = max(lim.planning_speed[0] - 1.0, 1.0)
+    rate = u2 / (v_low * math.cos(gmax))
+    chi0 = np.array([u.course for u in s.uavs])
+    turn = np.abs(np.angle(np.exp(1j * (s.final.course - chi0))))  # wrapped to [0, pi]
+    return np.where(turn > 0.0, turn / max(rate, 1e-300), 0.0)
+
+
 def _formation_clear_of_obstacles(s: Scenario) -> tuple[bool, float]:
     """Whether some placement of the formation in the zone keeps every point out of every obstacle.
 
@@ -224,6 +241,20 @@ def analyse(scenario: Scenario, memory_limit: float | None = None) -> Feasibilit
                                 f"UAV {u.id} needs at least {lb[late]:.1f} s to reach the zone at "
                                 f"{vhi:g} m/s" + (f" with {wind:.1f} m/s of wind" if wind else "")
                                 + f"; rendezvous_time is {s.rendezvous_time:g} s"))
+    tb = turn_bounds(s)
+    slow = int(np.argmax(tb))
+    if tb[slow] > s.rendezvous_time + 1e-9:
+        u = s.uavs[slow]
+        key = "limits.accel_min" if abs(lim.accel_min[1]) <= abs(lim.accel_max[1]) else "limits.accel_max"
+        u2 = min(abs(lim.accel_min[1]), abs(lim.accel_max[1]))
+        findings.append(Finding(key, f"UAV {u.id} needs at least {tb[slow]:.3g} s to turn from its "
+                                     f"course {math.degrees(u.course):.0f} deg to the final course "
+                                     f"{math.degrees(s.final.course):.0f} deg with a lateral "
+                                     f"acceleration of {u2:g} m/s^2; rendezvous_time is "
+                                     f"{s.rendezvous_time:g} s"))
+        return FeasibilityReport(findings=findings, lower_bound_s=np.maximum(lb, tb),
+                                 dubins_arrival_s=np.maximum(lb, tb), stretch_m=np.zeros(n),
+                                 memory_bytes=mem, seconds=time.perf_counter() - t0)
     # estimates: the Dubins arrival at the nearest point, the path to absorb at the minimum speed
     dub = cost_matrix(s).lengths
     ground_hi = vhi + wind

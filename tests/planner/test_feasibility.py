@@ -15,6 +15,7 @@ from rendezvous.planner.feasibility import (
     lower_bounds,
     memory_estimate,
     require_feasible,
+    turn_bounds,
 )
 from rendezvous.planner.hierarchy import plan
 from rendezvous.planner.scenario import load_scenario, scenario_from_dict
@@ -106,6 +107,27 @@ def test_wind_at_the_minimum_airspeed(configs):
     assert err.key == "wind.velocity" and "20.0 m/s" in err.message and "20 m/s" in err.message
     data["wind"] = {"velocity": [4.0, 3.0]}
     assert analyse(scenario_from_dict(data)).feasible
+
+
+def test_a_final_course_out_of_turning_reach(configs):
+    """A lateral acceleration limit too small to turn any UAV to the final course in time: refused
+    naming the limit and the numbers (not a traceback from the assignment); the bound is a bound."""
+    data = paper_v(configs)
+    data["limits"] = dict(data["limits"], accel_min=[-5.0, -1e-12, -10.0])
+    err = refused(data)
+    assert err.key == "limits.accel_min"
+    assert "to turn from its course" in err.message and "1e-12 m/s^2" in err.message
+    # a limit that makes the turn take about a minute: refused below that, accepted above it
+    s = scenario_from_dict(paper_v(configs))
+    turns = np.abs(np.angle(np.exp(1j * (s.final.course - np.array([u.course for u in s.uavs])))))
+    u2 = float(np.max(turns)) * (s.limits.planning_speed[0] - 1.0) / 60.0
+    data["limits"] = dict(data["limits"], accel_min=[-5.0, -u2, -10.0])
+    tb = float(np.max(turn_bounds(scenario_from_dict(data))))
+    assert 40.0 < tb < 65.0
+    data["rendezvous_time"] = math.floor(tb) - 1.0
+    assert refused(data).key == "limits.accel_min"
+    data["rendezvous_time"] = math.ceil(tb) + 1.0
+    assert "turn" not in " ".join(f.message for f in analyse(scenario_from_dict(data)).findings)
 
 
 def test_zero_separation(configs):
