@@ -22,6 +22,7 @@ from rendezvous.planner.status import PlanStatus
 
 from rendezvous.infra.errors import PlanError, ScenarioError, read_text
 from rendezvous.infra.output import write_json
+from rendezvous.infra.tomlreader import MAGNITUDE
 
 if TYPE_CHECKING:
     from rendezvous.planner.fine_check import FineCheck
@@ -169,9 +170,10 @@ def plan_from_json(data: Any, source: str = "<plan>") -> Plan:
                 arr = np.asarray(u[key], dtype=float) if isinstance(u[key], list) else None
             except (TypeError, ValueError):
                 arr = None
-            if arr is None or arr.shape != (k1,) or not np.all(np.isfinite(arr)):
-                raise PlanError(source, f"{where}.{key}", f"expected {k1} finite numbers "
-                                                          f"(intervals + 1)")
+            if (arr is None or arr.shape != (k1,) or not np.all(np.isfinite(arr))
+                    or np.any(np.abs(arr) > MAGNITUDE)):
+                raise PlanError(source, f"{where}.{key}", f"expected {k1} finite numbers within "
+                                                          f"+-{MAGNITUDE:g} (intervals + 1)")
             arrays[key] = arr
         if u["id"] not in ids:
             raise PlanError(source, f"{where}.id", f"UAV {u['id']} is not in the scenario")

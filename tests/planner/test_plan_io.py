@@ -82,6 +82,7 @@ def _edited(edit):  # noqa: ANN001
 @pytest.mark.parametrize("edit, key", [
     (lambda d: d["uavs"][0]["x"].__setitem__(3, "a"), "uavs[0].x"),
     (lambda d: d["uavs"][0]["u1"].__setitem__(0, {"a": 1}), "uavs[0].u1"),
+    (lambda d: d["uavs"][0]["x"].__setitem__(3, 1e300), "uavs[0].x"),  # no overflow warnings
     (lambda d: d["uavs"][0].__setitem__("point", "P2"), "uavs[0].point"),
     (lambda d: d["uavs"][0].__setitem__("point", None), "uavs[0].point"),
     (lambda d: d["uavs"][0].__setitem__("id", [1]), "uavs[0].id"),
