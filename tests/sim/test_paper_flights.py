@@ -8,7 +8,8 @@ Figures seen (calm air unless said):
 - the same with 5 m/s of wind from the south the plan did not know: spread 0.18 s, <= 7.4 m;
 - the initial-guess plan (not flyable for every UAV): the six UAVs whose guess stays inside the
   speed band arrive within +-0.08 s and 0.7-2.4 m; UAV 6, whose guess asks 17.8 m/s (the floor
-  is 20), arrives 9.9 s early and 204 m off.
+  is 20), passes 76 m from its point 9.9 s early (204 m off at t = 80 s) and never reaches its
+  rendezvous item.
 """
 
 from __future__ import annotations
@@ -52,16 +53,18 @@ def fly(plan, wind=None):
         d = np.linalg.norm(p - goal, axis=1)
         j = int(np.argmin(d))
         rvz = missions[tr.id].rendezvous_seq
-        assert rvz in [seq for _, seq, _ in log.reached[tr.id]]
-        rows[tr.id] = (log.t[j] - sc.rendezvous_time, float(d[j]), float(np.linalg.norm(p[k_f] - goal)))
+        reached = rvz in [seq for _, seq, _ in log.reached[tr.id]]
+        rows[tr.id] = (log.t[j] - sc.rendezvous_time, float(d[j]), float(np.linalg.norm(p[k_f] - goal)),
+                       reached)
     return rows
 
 
 def show(capsys, title, rows):
     with capsys.disabled():
         print(f"\n{title}: UAV  arrival_s  closest_m  error_at_tf_m")
-        for uav, (dt, dmin, err) in rows.items():
-            print(f"{'':>{len(title)}}  {uav:3d}  {dt:+9.2f}  {dmin:9.1f}  {err:13.1f}")
+        for uav, (dt, dmin, err, reached) in rows.items():
+            print(f"{'':>{len(title)}}  {uav:3d}  {dt:+9.2f}  {dmin:9.1f}  {err:13.1f}"
+                  + ("" if reached else "  (never reached its rendezvous item)"))
 
 
 def test_seven_j3cubs_fly_flyable_plans_on_time(configs, capsys):
@@ -69,6 +72,7 @@ def test_seven_j3cubs_fly_flyable_plans_on_time(configs, capsys):
     rows = fly(synthetic_plan(sc, seed=11))
     show(capsys, "flyable plans, calm", rows)
     arrivals = [r[0] for r in rows.values()]
+    assert all(r[3] for r in rows.values())  # every UAV reached its rendezvous item
     assert max(arrivals) - min(arrivals) < 0.3
     assert all(abs(r[0]) < 0.2 and r[2] < 5.0 for r in rows.values())
 
@@ -78,6 +82,7 @@ def test_unknown_wind_is_absorbed_by_time_tracking(configs, capsys):
     rows = fly(synthetic_plan(sc, seed=11), wind=(5.0, 0.0))
     show(capsys, "flyable plans, 5 m/s wind unknown to the plan", rows)
     arrivals = [r[0] for r in rows.values()]
+    assert all(r[3] for r in rows.values())
     assert max(arrivals) - min(arrivals) < 0.5
     assert all(r[2] < 10.0 for r in rows.values())
 
@@ -95,5 +100,5 @@ def test_seven_j3cubs_fly_the_initial_guess_plan(configs, capsys):
             inside.append(tr.id)
     assert len(inside) >= 5
     for uav in inside:  # the UAVs whose guess the airframe can fly arrive on time
-        dt, _, err = rows[uav]
-        assert abs(dt) < 0.2 and err < 5.0, (uav, rows[uav])
+        dt, _, err, reached = rows[uav]
+        assert reached and abs(dt) < 0.2 and err < 5.0, (uav, rows[uav])
