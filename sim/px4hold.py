@@ -20,6 +20,8 @@ from rendezvous.mav.missions.geodesy import geodetic_to_local, home_of, local_to
 CMD_ARM = 400
 CMD_NAV_TAKEOFF = 22
 MAV_RESULT_ACCEPTED = 0
+ARM_AGAIN = (1, 4, None)  # MAV_RESULT_TEMPORARILY_REJECTED, MAV_RESULT_FAILED, no answer
+ARM_WAIT = 60.0  # s (ours) of asking before a refusal to arm is final
 
 
 @dataclass(frozen=True)
@@ -46,12 +48,25 @@ def start_point(scenario: Any, uav: int) -> tuple[float, float, float]:
     return float(lat), float(lon), float(alt)
 
 
+def arm(control: Any, uav: int, wait: float = ARM_WAIT) -> None:
+    """Arm, asking again while PX4 answers TEMPORARILY_REJECTED or FAILED (or nothing): right
+    after boot its preflight checks may not have passed yet. Raises with PX4's last messages."""
+    t0 = time.monotonic()
+    while True:
+        result = control.command(CMD_ARM, 1)
+        if result == MAV_RESULT_ACCEPTED:
+            return
+        if result not in ARM_AGAIN or time.monotonic() - t0 > wait:
+            said = "; ".join(control.texts_since(t0)[-3:])
+            raise RuntimeError(f"UAV {uav}: PX4 refused to arm (MAV_RESULT {result})"
+                               + (f": {said}" if said else ""))
+        time.sleep(1.0)
+
+
 def take_off(control: Any, scenario: Any, uav: int) -> None:
     """Arm and send the takeoff towards (and a loiter over) the UAV's start; raises on refusal."""
     lat, lon, alt = start_point(scenario, uav)
-    result = control.command(CMD_ARM, 1)
-    if result != MAV_RESULT_ACCEPTED:
-        raise RuntimeError(f"UAV {uav}: PX4 refused to arm (MAV_RESULT {result})")
+    arm(control, uav)
     result = control.command(CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, lat, lon, alt)
     if result != MAV_RESULT_ACCEPTED:
         raise RuntimeError(f"UAV {uav}: PX4 refused the takeoff (MAV_RESULT {result})")
