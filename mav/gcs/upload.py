@@ -50,7 +50,8 @@ from rendezvous.mav.missions.items import MISSION_TYPE_FENCE, MISSION_TYPE_MISSI
 from rendezvous.mav.wire import command_result_name, mission_type_name
 
 BACKENDS = ("pymavlink", "mavsdk")
-SILENT_AFTER = 2.5  # s without a HEARTBEAT: a timed-out transfer is not tried again
+SILENT_AFTER = 2.5  # s without a HEARTBEAT: a timed-out transfer is not tried again ...
+SILENT_GRACE = 2.5  # ... unless one comes within this much more (a lossy link drops a few in a row)
 
 
 @dataclass
@@ -171,7 +172,7 @@ def upload_verified(session: Any, items: list[MissionItem], mission_type: int, a
             report.verify_s += time.monotonic() - t1
         except MissionTimeout as exc:
             last = exc
-            heard = session.last_heard() if hasattr(session, "last_heard") else 0.0
+            heard = _heard(session)
             if heard is None or heard > SILENT_AFTER:
                 quiet = "never" if heard is None else f"{heard:.1f} s ago"
                 raise MissionTimeout(f"{exc}; the vehicle has gone silent (last HEARTBEAT {quiet}), "
@@ -184,6 +185,19 @@ def upload_verified(session: Any, items: list[MissionItem], mission_type: int, a
                            + "; ".join(diffs[:3]), diffs)
     assert last is not None
     raise last
+
+
+def _heard(session: Any) -> float | None:
+    """Seconds since the vehicle's last HEARTBEAT (None: never heard). Once that is above
+    `SILENT_AFTER`, up to `SILENT_GRACE` s more are given for the next one."""
+    if not hasattr(session, "last_heard"):
+        return 0.0
+    heard = session.last_heard()
+    end = time.monotonic() + SILENT_GRACE
+    while (heard is None or heard > SILENT_AFTER) and time.monotonic() < end:
+        time.sleep(0.05)
+        heard = session.last_heard()
+    return heard
 
 
 def _open_links(jobs: list[UploadJob], backend: str, signing: Any) -> dict[str, Any]:
