@@ -123,17 +123,20 @@ def lower_bounds(scenario: Scenario) -> np.ndarray:
 
 def turn_bounds(scenario: Scenario) -> np.ndarray:
     """(N,) s: no trajectory turns UAV i from its start course to the final course sooner. The
-    course rate is u2 / (V cos gamma), so at most u2_max / (V_min cos gamma_max); V_min is taken
-    1 m/s and gamma_max 0.02 rad beyond their bands, which the plans may overshoot between nodes."""
+    course rate is u2 / (V cos gamma), so at most u2_max / (V_min cos gamma_max). V_min is the
+    airframe's lowest speed (`limits.speed`, below any planning band) or the UAV's start speed if
+    lower, less 1 m/s, and gamma_max is 0.02 rad beyond its band: what plans may overshoot
+    between the nodes."""
     s = scenario
     lim = s.limits
     u2 = min(abs(lim.accel_min[1]), abs(lim.accel_max[1]))
     gmax = min(max(abs(lim.flight_path_angle[0]), abs(lim.flight_path_angle[1])) + 0.02, 1.5)
-    v_low = max(lim.planning_speed[0] - 1.0, 1.0)
+    v0 = np.array([u.speed for u in s.uavs])
+    v_low = np.maximum(np.minimum(lim.speed[0], v0) - 1.0, 1.0)
     rate = u2 / (v_low * math.cos(gmax))
     chi0 = np.array([u.course for u in s.uavs])
     turn = np.abs(np.angle(np.exp(1j * (s.final.course - chi0))))  # wrapped to [0, pi]
-    return np.where(turn > 0.0, turn / max(rate, 1e-300), 0.0)
+    return np.where(turn > 0.0, turn / np.maximum(rate, 1e-300), 0.0)
 
 
 def _formation_clear_of_obstacles(s: Scenario) -> tuple[bool, float]:

@@ -120,7 +120,7 @@ def test_a_final_course_out_of_turning_reach(configs):
     # a limit that makes the turn take about a minute: refused below that, accepted above it
     s = scenario_from_dict(paper_v(configs))
     turns = np.abs(np.angle(np.exp(1j * (s.final.course - np.array([u.course for u in s.uavs])))))
-    u2 = float(np.max(turns)) * (s.limits.planning_speed[0] - 1.0) / 60.0
+    u2 = float(np.max(turns)) * (s.limits.speed[0] - 1.0) / 60.0
     data["limits"] = dict(data["limits"], accel_min=[-5.0, -u2, -10.0])
     tb = float(np.max(turn_bounds(scenario_from_dict(data))))
     assert 40.0 < tb < 65.0
