@@ -7,8 +7,8 @@ of its earliest arrival at the nearest point, how much path it must stretch to a
 the minimum speed, and every fatal finding:
 
 - a rendezvous time shorter than some UAV needs to reach the zone;
-- a rendezvous time shorter than some UAV needs to turn to the final course at its largest course
-  rate (lateral acceleration limit over the lowest airspeed);
+- a rendezvous time shorter than some UAV needs to turn to the final course, either way round, at
+  its largest course rate (each side's lateral acceleration limit over the lowest airspeed);
 - two UAVs starting closer than the separation (coincident starts included);
 - no placement of the formation inside the zone that keeps every point out of every obstacle;
 - a planned wind at or above the minimum planning airspeed;
@@ -123,20 +123,22 @@ def lower_bounds(scenario: Scenario) -> np.ndarray:
 
 def turn_bounds(scenario: Scenario) -> np.ndarray:
     """(N,) s: no trajectory turns UAV i from its start course to the final course sooner. The
-    course rate is u2 / (V cos gamma), so at most u2_max / (V_min cos gamma_max). V_min is the
-    airframe's lowest speed (`limits.speed`, below any planning band) or the UAV's start speed if
-    lower, less 1 m/s, and gamma_max is 0.02 rad beyond its band: what plans may overshoot
-    between the nodes."""
+    course rate is u2 / (V cos gamma): right turns (chi increasing) at most accel_max[1] /
+    (V_min cos gamma_max), left turns at most -accel_min[1] / (V_min cos gamma_max); the turn
+    goes either way round, the shorter in time counts. V_min is the airframe's lowest speed
+    (`limits.speed`, below any planning band) or the UAV's start speed if lower, less 1 m/s, and
+    gamma_max is 0.02 rad beyond its band: what plans may overshoot between the nodes."""
     s = scenario
     lim = s.limits
-    u2 = min(abs(lim.accel_min[1]), abs(lim.accel_max[1]))
     gmax = min(max(abs(lim.flight_path_angle[0]), abs(lim.flight_path_angle[1])) + 0.02, 1.5)
     v0 = np.array([u.speed for u in s.uavs])
-    v_low = np.maximum(np.minimum(lim.speed[0], v0) - 1.0, 1.0)
-    rate = u2 / (v_low * math.cos(gmax))
+    v_low = np.maximum(np.minimum(lim.speed[0], v0) - 1.0, 1.0) * math.cos(gmax)
     chi0 = np.array([u.course for u in s.uavs])
-    turn = np.abs(np.angle(np.exp(1j * (s.final.course - chi0))))  # wrapped to [0, pi]
-    return np.where(turn > 0.0, turn / np.maximum(rate, 1e-300), 0.0)
+    right = np.mod(s.final.course - chi0, 2.0 * np.pi)  # the turn to the right, in [0, 2 pi)
+    with np.errstate(divide="ignore"):
+        t_right = np.where(right > 0.0, right * v_low / max(lim.accel_max[1], 0.0), 0.0)
+        t_left = np.where(right > 0.0, (2.0 * np.pi - right) * v_low / max(-lim.accel_min[1], 0.0), 0.0)
+    return np.minimum(t_right, t_left)
 
 
 def _formation_clear_of_obstacles(s: Scenario) -> tuple[bool, float]:
@@ -248,13 +250,15 @@ def analyse(scenario: Scenario, memory_limit: float | None = None) -> Feasibilit
     slow = int(np.argmax(tb))
     if tb[slow] > s.rendezvous_time + 1e-9:
         u = s.uavs[slow]
-        key = "limits.accel_min" if abs(lim.accel_min[1]) <= abs(lim.accel_max[1]) else "limits.accel_max"
-        u2 = min(abs(lim.accel_min[1]), abs(lim.accel_max[1]))
-        findings.append(Finding(key, f"UAV {u.id} needs at least {tb[slow]:.3g} s to turn from its "
-                                     f"course {math.degrees(u.course):.0f} deg to the final course "
-                                     f"{math.degrees(s.final.course):.0f} deg with a lateral "
-                                     f"acceleration of {u2:g} m/s^2; rendezvous_time is "
-                                     f"{s.rendezvous_time:g} s"))
+        right = (s.final.course - u.course) % (2.0 * math.pi)  # the limit of the shorter way round
+        key = ("limits.accel_max" if right * max(-lim.accel_min[1], 0.0)
+               <= (2.0 * math.pi - right) * max(lim.accel_max[1], 0.0) else "limits.accel_min")
+        findings.append(Finding(key, f"UAV {u.id} needs at least {tb[slow]:.3g} s to "
+                                f"turn from its course {math.degrees(u.course):.0f} deg to the final "
+                                f"course {math.degrees(s.final.course):.0f} deg with lateral "
+                                f"accelerations of {lim.accel_min[1]:g}..{lim.accel_max[1]:g} m/s^2 "
+                                f"(limits.accel_min[1]..limits.accel_max[1]); rendezvous_time is "
+                                f"{s.rendezvous_time:g} s"))
         return FeasibilityReport(findings=findings, lower_bound_s=np.maximum(lb, tb),
                                  dubins_arrival_s=np.maximum(lb, tb), stretch_m=np.zeros(n),
                                  memory_bytes=mem, seconds=time.perf_counter() - t0)

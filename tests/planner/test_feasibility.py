@@ -110,24 +110,29 @@ def test_wind_at_the_minimum_airspeed(configs):
 
 
 def test_a_final_course_out_of_turning_reach(configs):
-    """A lateral acceleration limit too small to turn any UAV to the final course in time: refused
-    naming the limit and the numbers (not a traceback from the assignment); the bound is a bound."""
+    """Lateral acceleration limits too small to turn some UAV to the final course in time, either
+    way round: refused naming a limit and the numbers (not a traceback from the assignment); a
+    turn that the other side's limit makes in time is not refused; the bound is a bound."""
     data = paper_v(configs)
-    data["limits"] = dict(data["limits"], accel_min=[-5.0, -1e-12, -10.0])
+    data["limits"] = dict(data["limits"], accel_min=[-5.0, -1e-12, -10.0], accel_max=[10.0, 1e-12, 5.0])
     err = refused(data)
-    assert err.key == "limits.accel_min"
-    assert "to turn from its course" in err.message and "1e-12 m/s^2" in err.message
-    # a limit that makes the turn take about a minute: refused below that, accepted above it
-    s = scenario_from_dict(paper_v(configs))
+    assert err.key in ("limits.accel_min", "limits.accel_max")
+    assert "to turn from its course" in err.message and "-1e-12..1e-12 m/s^2" in err.message
+    # left turns ruled out, right turns at 5 m/s^2: every course is reached in time turning right
+    data["limits"] = dict(data["limits"], accel_min=[-5.0, -1e-12, -10.0], accel_max=[10.0, 5.0, 5.0])
+    s = scenario_from_dict(data)
+    assert float(np.max(turn_bounds(s))) < 30.0
+    assert not any("to turn" in f.message for f in analyse(s).findings)
+    # limits that make the slowest turn take about a minute: refused below that, accepted above it
     turns = np.abs(np.angle(np.exp(1j * (s.final.course - np.array([u.course for u in s.uavs])))))
     u2 = float(np.max(turns)) * (s.limits.speed[0] - 1.0) / 60.0
-    data["limits"] = dict(data["limits"], accel_min=[-5.0, -u2, -10.0])
+    data["limits"] = dict(data["limits"], accel_min=[-5.0, -u2, -10.0], accel_max=[10.0, u2, 5.0])
     tb = float(np.max(turn_bounds(scenario_from_dict(data))))
     assert 40.0 < tb < 65.0
     data["rendezvous_time"] = math.floor(tb) - 1.0
-    assert refused(data).key == "limits.accel_min"
+    assert refused(data).key in ("limits.accel_min", "limits.accel_max")
     data["rendezvous_time"] = math.ceil(tb) + 1.0
-    assert "turn" not in " ".join(f.message for f in analyse(scenario_from_dict(data)).findings)
+    assert not any("to turn" in f.message for f in analyse(scenario_from_dict(data)).findings)
 
 
 def test_zero_separation(configs):
