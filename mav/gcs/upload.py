@@ -51,7 +51,8 @@ from rendezvous.mav.wire import command_result_name, mission_type_name
 
 BACKENDS = ("pymavlink", "mavsdk")
 SILENT_AFTER = 2.5  # s without a HEARTBEAT: a timed-out transfer is not tried again ...
-SILENT_GRACE = 2.5  # ... unless one comes within this much more (a lossy link drops a few in a row)
+SILENT_GRACE = 1.5  # ... unless one comes before it has been this much longer (a lossy link drops
+# a few in a row)
 
 
 @dataclass
@@ -172,7 +173,7 @@ def upload_verified(session: Any, items: list[MissionItem], mission_type: int, a
             report.verify_s += time.monotonic() - t1
         except MissionTimeout as exc:
             last = exc
-            heard = _heard(session)
+            heard = _heard(session, grace=attempt < attempts)  # no wait before the last error
             if heard is None or heard > SILENT_AFTER:
                 quiet = "never" if heard is None else f"{heard:.1f} s ago"
                 raise MissionTimeout(f"{exc}; the vehicle has gone silent (last HEARTBEAT {quiet}), "
@@ -187,14 +188,14 @@ def upload_verified(session: Any, items: list[MissionItem], mission_type: int, a
     raise last
 
 
-def _heard(session: Any) -> float | None:
-    """Seconds since the vehicle's last HEARTBEAT (None: never heard). Once that is above
-    `SILENT_AFTER`, up to `SILENT_GRACE` s more are given for the next one."""
+def _heard(session: Any, grace: bool = True) -> float | None:
+    """Seconds since the vehicle's last HEARTBEAT (None: never heard). With `grace`, one that has
+    been quiet more than `SILENT_AFTER` s, but not yet `SILENT_AFTER + SILENT_GRACE`, is waited
+    for until then (a lossy link drops a few in a row): at most `SILENT_GRACE` s."""
     if not hasattr(session, "last_heard"):
         return 0.0
     heard = session.last_heard()
-    end = time.monotonic() + SILENT_GRACE
-    while (heard is None or heard > SILENT_AFTER) and time.monotonic() < end:
+    while grace and heard is not None and SILENT_AFTER < heard <= SILENT_AFTER + SILENT_GRACE:
         time.sleep(0.05)
         heard = session.last_heard()
     return heard

@@ -236,15 +236,16 @@ def handover_outcome(old: Plan, new: Plan, k_start: int, ok: dict[int, bool], se
     whether it took its new mission), the others flying `old`, and the missions given back.
 
     A UAV that did not take its new mission flies its old one (`restore(uavs)` is asked to give
-    it back to those that need it; it answers UAV id -> "" or what went wrong). The others keep
+    it back to those that need it; it answers UAV id -> "" or what went wrong), or, holding the
+    new one and not given the old one back, the new one. The others keep
     their new ones if the mixed plan (`mixed_plan`: the refusing UAVs on `old`) keeps
     `separation` at its nodes from `k_start` on, and otherwise are given their old ones back too
     (`restore`: the old plan was separated); one whose old mission cannot be given back flies its
     new one, and the plan flown says so (`holds_new(uav)`: whether it still holds its new mission
     after a give-back went wrong; None: every one that went wrong does). `record` (a replan's
     report entry) gets vehicles_refused, mixed_separation_m, vehicles_updated, vehicles_reverted
-    (when any), restore_errors (when any) and flown_separation_m (when a reverting UAV kept its
-    new mission)."""
+    (when any), restore_errors (when any) and flown_separation_m (when a UAV that was to fly its
+    old mission kept its new one)."""
 
     def give_back(uavs: list[int]) -> list[int]:
         """The UAVs of `uavs` whose old mission could not be given back."""
@@ -255,24 +256,31 @@ def handover_outcome(old: Plan, new: Plan, k_start: int, ok: dict[int, bool], se
 
     taken = [u for u, y in ok.items() if y]
     refused = [u for u, y in ok.items() if not y]
-    give_back(refused)
+    # a refusing UAV that holds its new mission all the same (verified, its switch refused) and
+    # cannot be given its old one back flies the new one
+    stuck = give_back(refused)
+    refused = [u for u in refused if u not in stuck]
     mixed = mixed_plan(old, new, refused)
     sep = node_separation(mixed, k_start)
     record.update(vehicles_refused=refused, mixed_separation_m=sep)
     if refused and sep < separation:
         kept = give_back(taken)  # these still fly their new missions
         reverted = [u for u in taken if u not in kept]
-        record.update(vehicles_updated=kept, vehicles_reverted=reverted)
-        if not kept:
+        flying = [u for u in ok if u in kept or u in stuck]
+        record.update(vehicles_updated=flying, vehicles_reverted=reverted)
+        if not flying:
             return HandoverOutcome(taken=[], refused=refused, reverted=reverted, plan=None, separation=sep)
         mixed = mixed_plan(old, new, refused + reverted)
         sep = node_separation(mixed, k_start)
         record["flown_separation_m"] = sep  # what the vehicles fly now
-        return HandoverOutcome(taken=kept, refused=refused, reverted=reverted, plan=mixed, separation=sep)
-    record["vehicles_updated"] = taken
-    if not taken:  # every changed UAV flies its old mission: nothing of the replan is flown
+        return HandoverOutcome(taken=flying, refused=refused, reverted=reverted, plan=mixed, separation=sep)
+    flying = [u for u in ok if u in taken or u in stuck]
+    record["vehicles_updated"] = flying
+    if stuck:
+        record["flown_separation_m"] = sep
+    if not flying:  # every changed UAV flies its old mission: nothing of the replan is flown
         return HandoverOutcome(taken=[], refused=refused, reverted=[], plan=None, separation=sep)
-    return HandoverOutcome(taken=taken, refused=refused, reverted=[], plan=mixed, separation=sep)
+    return HandoverOutcome(taken=flying, refused=refused, reverted=[], plan=mixed, separation=sep)
 
 
 def shifted_plan(plan: Plan, t_start: float, like: Plan) -> Plan:
@@ -373,6 +381,28 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
                 if pending is not None and fleet.t >= pending[0].t_start - 1e-9:
                     r, new_missions, changed, record = pending
 
+                    holds_new: set[int] = set()  # the vehicles holding their new mission
+
+                    def give(missions: dict[int, tuple[list[Any], int]], new: bool,
+                             holds_new: set[int] = holds_new) -> dict[int, str]:
+                        """Each UAV its (items, first seq): UAV id -> "" or what went wrong. A
+                        vehicle of ours holds what it was given, refused or not; over MAVLink
+                        what verified."""
+                        if o.handover == "mavlink":
+                            verified: set[int] = set()
+                            errors = mavlink_handover(fleet, missions, verified=verified)
+                        else:
+                            errors = {u: ("" if hand_over(by_id[u], items, seq, fleet.t) == 0
+                                          else "the vehicle refused "
+                                          + ("its new mission" if new else "its old mission"))
+                                      for u, (items, seq) in missions.items()}
+                            verified = set(missions)
+                        if new:
+                            holds_new.update(verified)
+                        else:
+                            holds_new.difference_update(verified)
+                        return errors
+
                     def restore(uavs: list[int]) -> dict[int, str]:
                         """These UAVs back on their old missions, from the node of this moment:
                         UAV id -> "" or what went wrong."""
@@ -381,27 +411,16 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
                             m, t_off = active[u]
                             back[u] = (m.items, next(w.seq for w in m.planned if w.node is not None
                                                      and abs(w.t + t_off - fleet.t) < 1e-6))
-                        if not back:
-                            return {}
-                        if o.handover == "mavlink":
-                            return mavlink_handover(fleet, back)
-                        return {u: ("" if hand_over(by_id[u], items, seq, fleet.t) == 0
-                                    else "the vehicle refused its old mission")
-                                for u, (items, seq) in back.items()}
+                        return give(back, False) if back else {}
 
                     offered = [u for u in changed if u not in o.refuse]
+                    t_h = time.perf_counter()
+                    errors = give({u: (new_missions[u].items, first_seq(new_missions[u]))
+                                   for u in offered}, True)
                     if o.handover == "mavlink":
-                        t_h = time.perf_counter()
-                        errors = mavlink_handover(fleet, {u: (new_missions[u].items,
-                                                              first_seq(new_missions[u]))
-                                                          for u in offered})
                         record["handover_wall_s"] = time.perf_counter() - t_h
                         record["handover_errors"] = {str(u): e for u, e in errors.items() if e}
-                        ok = {u: not errors[u] for u in offered}
-                    else:
-                        ok = {u: hand_over(by_id[u], new_missions[u].items,
-                                           first_seq(new_missions[u]), fleet.t) == 0
-                              for u in offered}
+                    ok = {u: not errors[u] for u in offered}
                     ok = {u: ok.get(u, False) for u in changed}  # those of `o.refuse` never offered
                     record["switched_at_s"] = fleet.t
                     # the vehicles that refused, and (the mixed plan not separated) the others,
@@ -409,7 +428,8 @@ def fly_replanning(scenario: Scenario, out: str | Path, options: ReplanLoopOptio
                     # were never given the new one
                     outcome = handover_outcome(
                         current, r.plan, r.k_start, ok, scenario.separation,
-                        lambda uavs: restore([u for u in uavs if u not in o.refuse]), record)
+                        lambda uavs: restore([u for u in uavs if u not in o.refuse]), record,
+                        holds_new=holds_new.__contains__)
                     if outcome.plan is not None:
                         for u in outcome.taken:
                             last_switch[u] = fleet.t
@@ -494,12 +514,13 @@ def hand_over(vehicle: Any, items: list[Any], seq: int, now: float) -> int:
 
 
 def mavlink_handover(fleet: Any, missions: dict[int, tuple[list[Any], int]],
-                     timeout: float = 20.0) -> dict[int, str]:
+                     timeout: float = 20.0, verified: set[int] | None = None) -> dict[int, str]:
     """Upload each UAV's (items, first seq) over MAVLink with the upload client used for real
     autopilots (verified by download), and switch each to its item at once
     (`rendezvous.mav.gcs.upload.UploadJob.switch_to`: DO_SET_MISSION_CURRENT, which ArduPlane
     obeys in AUTO too); the fleet's endpoints are serviced meanwhile and its clock stands still
-    (lockstep). UAV id -> "" when taken, else what went wrong."""
+    (lockstep). UAV id -> "" when taken, else what went wrong; the UAVs whose upload verified
+    (switched or not) are added to `verified`."""
     import threading
 
     from rendezvous.mav.gcs.upload import Missions, UploadJob, upload_all
@@ -516,6 +537,8 @@ def mavlink_handover(fleet: Any, missions: dict[int, tuple[list[Any], int]],
     def work() -> None:
         for r in upload_all(jobs, attempts=2):
             out[r.uav] = "" if r.ok else f"{r.stage}: {r.error}"
+            if r.verified and verified is not None:
+                verified.add(r.uav)
 
     worker = threading.Thread(target=work, name="replan hand-over", daemon=True)
     worker.start()

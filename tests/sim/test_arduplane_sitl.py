@@ -96,8 +96,12 @@ def test_serial1_is_retried_until_the_instance_opens_it(tmp_path):
         link = open_serial1(inst, 10.0)
         assert 0.9 < time.monotonic() - t0 < 5.0 and link.conn is not None
         link.close()
-        with pytest.raises(LinkOpenError, match="cannot open tcp:127.0.0.1"):  # nobody listens
-            open_serial1(stand_in(tmp_path, 30.0), 0.5)
+        nobody = stand_in(tmp_path, 30.0)
+        try:
+            with pytest.raises(LinkOpenError, match="cannot open tcp:127.0.0.1"):  # nobody listens
+                open_serial1(nobody, 0.5)
+        finally:
+            nobody.stop()
     finally:
         late.join()
         server.close()

@@ -277,3 +277,26 @@ def test_a_vehicle_that_cannot_be_given_its_old_mission_back_flies_its_new_one(r
     assert np.allclose(rp.plan.trajectory(2).states, p.trajectory(2).states)
     assert rec["flown_separation_m"] == pytest.approx(node_separation(rp.plan, r.k_start))
     assert len(rp.segments) == 2
+
+
+def test_a_vehicle_refusing_the_switch_that_keeps_its_new_mission_flies_it(replanned, live):
+    """Its new mission verified, its switch refused, and its old one not taken back: it flies the
+    new one (it holds it), and the plan flown says so."""
+    p, r = replanned
+    lv = live(refuse_second={1})
+    rp = lv.start(r)
+    old = {u: list(m.items) for u, m in lv.missions.items()}
+    new1, cut = spliced(lv.missions[1], 0.0, timed_mission(r.sub, 1, lv.missions[1].options), r.t_start)
+    lv.set_current(1, next(k for k in range(cut, len(old[1])) if old[1][k].command == 16
+                           and not same_point(old[1], new1.items, k)))
+    with lv.sim.lock:
+        lv.endpoints[0].vehicle.deny_switch = True
+    rec = lv.fly(rp, r)
+    assert "error" not in rec and "switch" in rec["handover_errors"]["1"]
+    assert "1" in rec["restore_errors"]
+    assert rec["vehicles_refused"] == [] and rec["vehicles_updated"] == [1, 2]
+    assert compare_missions(rp.missions[1].items, lv.held(1), "generic") == []  # its new one
+    assert rp.missions[1] is not lv.missions[1]
+    for u in (1, 2):
+        assert np.allclose(rp.plan.trajectory(u).states, r.plan.trajectory(u).states)
+    assert rec["flown_separation_m"] == pytest.approx(node_separation(rp.plan, r.k_start))
