@@ -113,15 +113,15 @@ class TableReader:
         if not _is_finite(value):
             raise self.error(name, f"expected {what}, got {_describe(value)}")
         value = float(value)
-        if abs(value) > MAGNITUDE:
-            kind = "a positive number" if positive else what
-            raise self.error(name, f"expected {kind} {_within()}, got {value:g}")
         if positive and value <= 0.0:
             raise self.error(name, f"expected a positive number, got {value:g}")
         if minimum is not None and value < minimum:
             raise self.error(name, f"expected a number >= {minimum:g}, got {value:g}")
         if maximum is not None and value > maximum:
             raise self.error(name, f"expected a number <= {maximum:g}, got {value:g}")
+        if abs(value) > MAGNITUDE:  # the key's own limits first: they say more
+            kind = "a positive number" if positive else what
+            raise self.error(name, f"expected {kind} {_within()}, got {value:g}")
         return value
 
     def integer(self, name: str, default: Any = _MISSING, *, minimum: int | None = None,

@@ -164,6 +164,8 @@ BAD_CASES = {
                   "wind.velocity[0]", "expected a number within"),
     "huge scalar": (lambda d: d["zone"].__setitem__("radius", 1e300), "zone.radius",
                     "expected a positive number within"),
+    "huge number over its own limit": (lambda d: d["origin"].__setitem__("lat", 1e300),
+                                       "origin.lat", "expected a number <= 90"),
 }
 
 
