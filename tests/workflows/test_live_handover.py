@@ -123,6 +123,17 @@ class Live:
         ch = self.fleet.sessions[uav].channel
         assert ch.wait_for(lambda: getattr(ch.latest.get("MISSION_CURRENT"), "seq", None) == seq, 3.0)
 
+    def past_the_splice(self, r, uav: int) -> tuple[dict[int, list], int]:
+        """UAV `uav` already past the splice of replan `r`, flying to a point its new mission
+        moves (so it is switched to the new mission's first node): (the missions held before,
+        the splice's first item)."""
+        old = {u: list(m.items) for u, m in self.missions.items()}
+        new, cut = spliced(self.missions[uav], 0.0, timed_mission(r.sub, uav, self.missions[uav].options),
+                           r.t_start)
+        self.set_current(uav, next(k for k in range(cut, len(old[uav])) if old[uav][k].command == 16
+                                   and not same_point(old[uav], new.items, k)))
+        return old, cut
+
     def fly(self, rp: LiveReplanner, r) -> dict:
         """The hand-over of `r`, the supervisor and the replanner stepped as the flight loop does."""
         rec = rp.start("test", r.wind, result=r)
@@ -157,13 +168,9 @@ def test_a_vehicle_refusing_its_new_mission_keeps_the_old_one(replanned, live, t
     p, r = replanned
     lv = live({2})
     rp = lv.start(r)
-    old = {u: list(m.items) for u, m in lv.missions.items()}
     # UAV 1 already past the splice, flying to a point the new mission moves: it is switched to
     # the new mission's first node
-    new1, cut = spliced(lv.missions[1], 0.0, timed_mission(r.sub, 1, lv.missions[1].options), r.t_start)
-    past = next(k for k in range(cut, len(old[1])) if old[1][k].command == 16
-                and not same_point(old[1], new1.items, k))
-    lv.set_current(1, past)
+    old, cut = lv.past_the_splice(r, 1)
     rec = lv.fly(rp, r)
     assert "error" not in rec and rec["status"] == r.status
     assert rec["vehicles_changed"] == [1, 2]
@@ -235,10 +242,7 @@ def test_a_vehicle_refusing_the_switch_is_given_its_old_mission_back(replanned, 
     p, r = replanned
     lv = live()
     rp = lv.start(r)
-    old = {u: list(m.items) for u, m in lv.missions.items()}
-    new1, cut = spliced(lv.missions[1], 0.0, timed_mission(r.sub, 1, lv.missions[1].options), r.t_start)
-    lv.set_current(1, next(k for k in range(cut, len(old[1])) if old[1][k].command == 16
-                           and not same_point(old[1], new1.items, k)))
+    old, _ = lv.past_the_splice(r, 1)
     with lv.sim.lock:
         lv.endpoints[0].vehicle.deny_switch = True
     rec = lv.fly(rp, r)
@@ -260,10 +264,7 @@ def test_a_vehicle_that_cannot_be_given_its_old_mission_back_flies_its_new_one(r
     p, r = replanned
     lv = live({2}, refuse_second={1})  # UAV 2 refuses its new mission, UAV 1 takes it, then
     rp = lv.start(r)  # refuses its old one back
-    old = {u: list(m.items) for u, m in lv.missions.items()}
-    new1, cut = spliced(lv.missions[1], 0.0, timed_mission(r.sub, 1, lv.missions[1].options), r.t_start)
-    lv.set_current(1, next(k for k in range(cut, len(old[1])) if old[1][k].command == 16
-                           and not same_point(old[1], new1.items, k)))
+    old, _ = lv.past_the_splice(r, 1)
     rec = lv.fly(rp, r)
     assert "error" not in rec and rec["vehicles_refused"] == [2]
     # the mixed plan is not separated, so UAV 1 was to go back, and could not
@@ -285,10 +286,7 @@ def test_a_vehicle_refusing_the_switch_that_keeps_its_new_mission_flies_it(repla
     p, r = replanned
     lv = live(refuse_second={1})
     rp = lv.start(r)
-    old = {u: list(m.items) for u, m in lv.missions.items()}
-    new1, cut = spliced(lv.missions[1], 0.0, timed_mission(r.sub, 1, lv.missions[1].options), r.t_start)
-    lv.set_current(1, next(k for k in range(cut, len(old[1])) if old[1][k].command == 16
-                           and not same_point(old[1], new1.items, k)))
+    old, _ = lv.past_the_splice(r, 1)
     with lv.sim.lock:
         lv.endpoints[0].vehicle.deny_switch = True
     rec = lv.fly(rp, r)
