@@ -235,52 +235,48 @@ def handover_outcome(old: Plan, new: Plan, k_start: int, ok: dict[int, bool], se
     """The outcome of a hand-over of `new` (from node `k_start` on) to the UAVs in `ok` (UAV id ->
     whether it took its new mission), the others flying `old`, and the missions given back.
 
-    A UAV that did not take its new mission flies its old one (`restore(uavs)` is asked to give
-    it back to those that need it; it answers UAV id -> "" or what went wrong), or, holding the
-    new one and not given the old one back, the new one. The others keep
+    A UAV that did not take its new mission flies its old one: `restore(uavs)` is asked to give
+    it back to those that need it and answers UAV id -> "" or what went wrong. The others keep
     their new ones if the mixed plan (`mixed_plan`: the refusing UAVs on `old`) keeps
-    `separation` at its nodes from `k_start` on, and otherwise are given their old ones back too
-    (`restore`: the old plan was separated); one whose old mission cannot be given back flies its
-    new one, and the plan flown says so (`holds_new(uav)`: whether it still holds its new mission
-    after a give-back went wrong; None: every one that went wrong does). `record` (a replan's
-    report entry) gets vehicles_refused, mixed_separation_m, vehicles_updated, vehicles_reverted
-    (when any), restore_errors (when any) and flown_separation_m (when a UAV that was to fly its
-    old mission kept its new one)."""
+    `separation` at its nodes from `k_start` on; otherwise they are given their old ones back too
+    (the old plan was separated). A UAV whose old mission cannot be given back while it holds its
+    new one (`holds_new(uav)`; None: every one whose give-back went wrong) flies the new one, and
+    the plan flown says so. `record` (a replan's report entry) gets vehicles_refused,
+    mixed_separation_m, vehicles_updated, vehicles_reverted (when the others were sent back),
+    restore_errors (when any) and flown_separation_m (when the plan flown is not the mixed plan
+    judged: some UAV was sent back or kept its new mission against the rule)."""
 
     def give_back(uavs: list[int]) -> list[int]:
-        """The UAVs of `uavs` whose old mission could not be given back."""
+        """The UAVs of `uavs` whose old mission could not be given back (they fly the new one)."""
         failed = {u: e for u, e in restore(uavs).items() if e} if uavs else {}
         if failed:
             record.setdefault("restore_errors", {}).update({str(u): e for u, e in failed.items()})
         return [u for u in uavs if u in failed and (holds_new is None or holds_new(u))]
 
     taken = [u for u, y in ok.items() if y]
-    refused = [u for u, y in ok.items() if not y]
-    # a refusing UAV that holds its new mission all the same (verified, its switch refused) and
-    # cannot be given its old one back flies the new one
-    stuck = give_back(refused)
-    refused = [u for u in refused if u not in stuck]
+    stuck = give_back([u for u, y in ok.items() if not y])  # refused, and still on the new one
+    refused = [u for u, y in ok.items() if not y and u not in stuck]
     mixed = mixed_plan(old, new, refused)
     sep = node_separation(mixed, k_start)
     record.update(vehicles_refused=refused, mixed_separation_m=sep)
+    reverted: list[int] | None = None  # None: the others were not sent back
     if refused and sep < separation:
-        kept = give_back(taken)  # these still fly their new missions
+        kept = give_back(taken)
         reverted = [u for u in taken if u not in kept]
-        flying = [u for u in ok if u in kept or u in stuck]
-        record.update(vehicles_updated=flying, vehicles_reverted=reverted)
-        if not flying:
-            return HandoverOutcome(taken=[], refused=refused, reverted=reverted, plan=None, separation=sep)
+    flying = [u for u in ok if u not in refused and u not in (reverted or [])]
+    record["vehicles_updated"] = flying
+    if reverted is not None:
+        record["vehicles_reverted"] = reverted
+    if not flying:  # every changed UAV flies its old mission: nothing of the replan is flown
+        return HandoverOutcome(taken=[], refused=refused, reverted=reverted or [], plan=None,
+                               separation=sep)
+    if reverted:
         mixed = mixed_plan(old, new, refused + reverted)
         sep = node_separation(mixed, k_start)
+    if reverted is not None or stuck:
         record["flown_separation_m"] = sep  # what the vehicles fly now
-        return HandoverOutcome(taken=flying, refused=refused, reverted=reverted, plan=mixed, separation=sep)
-    flying = [u for u in ok if u in taken or u in stuck]
-    record["vehicles_updated"] = flying
-    if stuck:
-        record["flown_separation_m"] = sep
-    if not flying:  # every changed UAV flies its old mission: nothing of the replan is flown
-        return HandoverOutcome(taken=[], refused=refused, reverted=[], plan=None, separation=sep)
-    return HandoverOutcome(taken=flying, refused=refused, reverted=[], plan=mixed, separation=sep)
+    return HandoverOutcome(taken=flying, refused=refused, reverted=reverted or [], plan=mixed,
+                           separation=sep)
 
 
 def shifted_plan(plan: Plan, t_start: float, like: Plan) -> Plan:
