@@ -91,6 +91,10 @@ class _Job:
     holds: dict[int, Any] = field(default_factory=dict)
     handed_over: bool = False  # uploads were made
 
+    def holds_new(self, uav: int) -> bool:
+        """The vehicle holds its new mission of this job (its last verified upload)."""
+        return uav in self.holds and self.holds[uav] is self.missions.get(uav)
+
 
 @dataclass(frozen=True)
 class Handover:
@@ -423,7 +427,7 @@ class LiveReplanner:
         verified upload), and the plan flown mixes the new trajectories of those holding their new
         missions with the old ones of the others; nothing more is uploaded."""
         rec = job.record
-        new = [u for u, m in job.holds.items() if m is job.missions.get(u)]
+        new = [u for u in job.holds if job.holds_new(u)]
         offered = list(job.missions) if job.handed_over else []
         job.taken, job.refused, job.reverted = new, [u for u in offered if u not in new], []
         job.plan = None
@@ -498,14 +502,14 @@ class LiveReplanner:
         def restore(uavs: list[int]) -> dict[int, str]:
             # a vehicle whose new mission did not verify kept its old list (the autopilot keeps it
             # until a new one is complete); one that holds the new one gets its old one back
-            back = [u for u in uavs if job.holds.get(u) is job.missions[u]]
+            back = [u for u in uavs if job.holds_new(u)]
             if not back:
                 return {}
             return self._hand_over({u: (self.missions[u], self.offsets[u], None) for u in back}, job)
 
         outcome = handover_outcome(self.plan, r.plan, r.k_start, {u: not errors[u] for u in changed},
                                    self.plan.scenario.separation, restore, rec,
-                                   holds_new=lambda u: job.holds.get(u) is job.missions[u])
+                                   holds_new=job.holds_new)
         job.taken, job.refused, job.reverted, job.plan = (outcome.taken, outcome.refused, outcome.reverted,
                                                           outcome.plan)
 
