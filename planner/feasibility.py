@@ -121,13 +121,13 @@ def lower_bounds(scenario: Scenario) -> np.ndarray:
     return np.maximum(horizontal, vertical)
 
 
-def turn_bounds(scenario: Scenario) -> np.ndarray:
-    """(N,) s: no trajectory turns UAV i from its start course to the final course sooner. The
-    course rate is u2 / (V cos gamma): right turns (chi increasing) at most accel_max[1] /
-    (V_min cos gamma_max), left turns at most -accel_min[1] / (V_min cos gamma_max); the turn
-    goes either way round, the shorter in time counts. V_min is the airframe's lowest speed
-    (`limits.speed`, below any planning band) or the UAV's start speed if lower, less 1 m/s, and
-    gamma_max is 0.02 rad beyond its band: what plans may overshoot between the nodes."""
+def turn_times(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """(N,), (N,) s: no trajectory turns UAV i from its start course to the final course sooner
+    to the right (chi increasing), and to the left. The course rate is u2 / (V cos gamma): to the
+    right at most accel_max[1] / (V_min cos gamma_max), to the left at most -accel_min[1] /
+    (V_min cos gamma_max). V_min is the airframe's lowest speed (`limits.speed`, below any
+    planning band) or the UAV's start speed if lower, less 1 m/s, and gamma_max is 0.02 rad
+    beyond its band: what plans may overshoot between the nodes."""
     s = scenario
     lim = s.limits
     gmax = min(max(abs(lim.flight_path_angle[0]), abs(lim.flight_path_angle[1])) + 0.02, 1.5)
@@ -138,7 +138,12 @@ def turn_bounds(scenario: Scenario) -> np.ndarray:
     with np.errstate(divide="ignore"):
         t_right = np.where(right > 0.0, right * v_low / max(lim.accel_max[1], 0.0), 0.0)
         t_left = np.where(right > 0.0, (2.0 * np.pi - right) * v_low / max(-lim.accel_min[1], 0.0), 0.0)
-    return np.minimum(t_right, t_left)
+    return t_right, t_left
+
+
+def turn_bounds(scenario: Scenario) -> np.ndarray:
+    """(N,) s: the least time to turn to the final course, either way round (`turn_times`)."""
+    return np.minimum(*turn_times(scenario))
 
 
 def _formation_clear_of_obstacles(s: Scenario) -> tuple[bool, float]:
@@ -246,13 +251,13 @@ def analyse(scenario: Scenario, memory_limit: float | None = None) -> Feasibilit
                                 f"UAV {u.id} needs at least {lb[late]:.1f} s to reach the zone at "
                                 f"{vhi:g} m/s" + (f" with {wind:.1f} m/s of wind" if wind else "")
                                 + f"; rendezvous_time is {s.rendezvous_time:g} s"))
-    tb = turn_bounds(s)
+    t_right, t_left = turn_times(s)
+    tb = np.minimum(t_right, t_left)
     slow = int(np.argmax(tb))
     if tb[slow] > s.rendezvous_time + 1e-9:
         u = s.uavs[slow]
-        right = (s.final.course - u.course) % (2.0 * math.pi)  # the limit of the shorter way round
-        key = ("limits.accel_max" if right * max(-lim.accel_min[1], 0.0)
-               <= (2.0 * math.pi - right) * max(lim.accel_max[1], 0.0) else "limits.accel_min")
+        # the limit of the shorter way round
+        key = "limits.accel_max" if t_right[slow] <= t_left[slow] else "limits.accel_min"
         findings.append(Finding(key, f"UAV {u.id} needs at least {tb[slow]:.3g} s to "
                                 f"turn from its course {math.degrees(u.course):.0f} deg to the final "
                                 f"course {math.degrees(s.final.course):.0f} deg with lateral "

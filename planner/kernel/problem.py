@@ -68,7 +68,7 @@ def problem_data(scenario: Scenario, points: tuple[int, ...],
     sep = required_separation(s, points)
     offs = np.asarray(s.formation.offsets, dtype=float)[list(points)]  # (N, 3)
     end_rel = offs[pairs[:, 0]] - offs[pairs[:, 1]]
-    end_dir = end_rel / np.maximum(np.linalg.norm(end_rel, axis=-1), 1e-9)[:, None]
+    end_dist = np.linalg.norm(end_rel, axis=-1)
     lim = s.limits
     lo_v, hi_v = lim.planning_speed
     state_lo = np.array([lim.x[0], lim.y[0], lim.altitude[0], lo_v, -np.inf, lim.flight_path_angle[0]])
@@ -84,8 +84,8 @@ def problem_data(scenario: Scenario, points: tuple[int, ...],
         t=t,
         wind=np.array(s.wind, dtype=float) if any(s.wind) else None,
         s0=np.array([u.state for u in s.uavs]),
-        pairs=pairs, pair_need=sep[pairs[:, 0], pairs[:, 1]], pair_end_dir=end_dir,
-        pair_end_dist=np.linalg.norm(end_rel, axis=-1),
+        pairs=pairs, pair_need=sep[pairs[:, 0], pairs[:, 1]],
+        pair_end_dir=end_rel / np.maximum(end_dist, 1e-9)[:, None], pair_end_dist=end_dist,
         obs_center=np.array([o.center for o in s.obstacles], dtype=float).reshape(-1, 2),
         # every obstacle grows by the scenario's tracking margin
         obs_radius=np.array([o.radius for o in s.obstacles], dtype=float) + lim.obstacle_margin,
