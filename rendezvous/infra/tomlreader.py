@@ -149,12 +149,15 @@ class TableReader:
         want = what or (" or ".join(str(n) for n in lengths) + " numbers")
         if not isinstance(value, (list, tuple)) or len(value) not in lengths:
             raise self.error(name, f"expected a list of {want}, got {_describe(value)}")
-        for i, item in enumerate(value):
-            if not _is_finite(item):
-                raise self.error(f"{name}[{i}]", f"expected a number, got {_describe(item)}")
-            if abs(float(item)) > MAGNITUDE:
-                raise self.error(f"{name}[{i}]", f"expected a number {_within()}, got {float(item):g}")
-        return tuple(float(v) for v in value)
+        return tuple(self._item(f"{name}[{i}]", item) for i, item in enumerate(value))
+
+    def _item(self, where: str, item: Any) -> float:
+        """One number of a list or a table of rows: finite, within +-MAGNITUDE."""
+        if not _is_finite(item):
+            raise self.error(where, f"expected a number, got {_describe(item)}")
+        if abs(float(item)) > MAGNITUDE:
+            raise self.error(where, f"expected a number {_within()}, got {float(item):g}")
+        return float(item)
 
     def interval(self, name: str, default: Any = _MISSING, *, positive: bool = False) -> tuple[float, float]:
         """A [min, max] pair with min < max."""
@@ -178,13 +181,7 @@ class TableReader:
             if not isinstance(row, list) or len(row) not in cols:
                 raise self.error(f"{name}[{i}]", f"expected a list of {want} numbers, got "
                                                  f"{_describe(row)}")
-            for j, item in enumerate(row):
-                if not _is_finite(item):
-                    raise self.error(f"{name}[{i}][{j}]", f"expected a number, got {_describe(item)}")
-                if abs(float(item)) > MAGNITUDE:
-                    raise self.error(f"{name}[{i}][{j}]", f"expected a number {_within()}, got "
-                                                          f"{float(item):g}")
-            rows.append(tuple(float(v) for v in row))
+            rows.append(tuple(self._item(f"{name}[{i}][{j}]", item) for j, item in enumerate(row)))
         return rows
 
     def table_reader(self, name: str, default: Any = _MISSING) -> TableReader | None:
