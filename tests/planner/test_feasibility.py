@@ -4,6 +4,7 @@ is a bound (a rendezvous time just above it is accepted, just below it refused).
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import tomllib
 
@@ -133,6 +134,36 @@ def test_a_final_course_out_of_turning_reach(configs):
     assert refused(data).key in ("limits.accel_min", "limits.accel_max")
     data["rendezvous_time"] = math.ceil(tb) + 1.0
     assert not any("to turn" in f.message for f in analyse(scenario_from_dict(data)).findings)
+
+
+@pytest.mark.skipif(importlib.util.find_spec("casadi") is None, reason="casadi is not installed")
+def test_the_turn_bound_passes_a_turn_the_nlp_baseline_flies():
+    """The NLP baseline (CasADi + IPOPT, an independent transcription) turns one UAV round from
+    south to north in 40 s, to the right, with the left-turn limit at 0.2 m/s^2: the turn bound
+    (either way round, each side at its own limit) lets it through."""
+    from rendezvous.planner.assignment import assign
+    from rendezvous.planner.guess import initial_guess
+    from rendezvous.planner.nlp_baseline import solve_nlp
+
+    data = {
+        "name": "turn", "rendezvous_time": 40.0, "intervals": 20, "separation": 100.0,
+        "origin": {"lat": 47.397742, "lon": 8.545594, "alt": 488.0},
+        "zone": {"center": [-200.0, -700.0], "radius": 100.0},
+        "formation": {"shape": "custom", "offsets": [[0.0, 0.0]]},
+        "final": {"altitude": 500.0, "speed": 30.0, "course": 0.0, "flight_path_angle": 0.0},
+        "limits": {"altitude": [200.0, 800.0], "speed": [20.0, 40.0], "flight_path_angle": [-30, 30],
+                   "accel_min": [-5.0, -0.2, -10.0], "accel_max": [10.0, 5.0, 5.0],
+                   "separation_margin": 0.0},
+        "uavs": [{"id": 1, "position": [0.0, 0.0, 500.0], "speed": 30.0, "course": 180.0,
+                  "flight_path_angle": 0.0}],
+    }
+    s = scenario_from_dict(data, "turn.toml")
+    a = assign(s)
+    r = solve_nlp(s, a, initial_guess(s, a, "dubins"))
+    assert r.success and r.max_violation < 1e-3, r.status
+    assert np.max(r.trajectories[0].controls[:, 1]) > 1.0  # it turned right, at the right limit
+    assert float(turn_bounds(s)[0]) < s.rendezvous_time
+    assert not any("to turn" in f.message for f in analyse(s).findings)
 
 
 def test_zero_separation(configs):
