@@ -161,7 +161,7 @@ def foh_flow(s0: np.ndarray, u0: np.ndarray, u1: np.ndarray, h: float, substeps:
     return x, Z[..., :6], Z[..., 6:9], Z[..., 9:]
 
 
-RK4_STEP = 0.25  # s, the longest RK4 step of `integrate_foh` (its grid is interpolated between)
+RK4_STEP = 0.5  # s, the longest RK4 step of `integrate_foh` (its grid is interpolated between)
 
 
 def integrate_foh(s0: np.ndarray, controls: np.ndarray, t: np.ndarray, dt: float,

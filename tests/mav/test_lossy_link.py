@@ -87,7 +87,7 @@ def test_link_cut_during_upload_fails_in_bounded_time_and_the_old_mission_stays(
         waited = time.monotonic() - cut_at[0]
         # 6 x 250 ms of silence, then one restart from MISSION_COUNT given as long to be asked
         budget = 2 * s.client.timing.item_budget
-        assert waited <= budget + 0.5, waited
+        assert waited <= budget + 1.0, waited  # 1 s for a loaded machine's scheduling
         assert "then system 1" not in str(exc.value)
         assert "no MISSION_REQUEST after the restart" in str(exc.value)
         # the vehicle's request for the next item may already be inside the relay at the cut

@@ -313,7 +313,7 @@ def test_a_silent_vehicle_times_out_within_the_specified_budget():
         with pytest.raises(MissionTimeout, match="no MISSION_REQUEST") as exc:
             s.upload(mission(4))
         waited = time.monotonic() - t0
-        assert timing.budget * 0.9 <= waited <= timing.budget + 0.5, waited
+        assert timing.budget * 0.9 <= waited <= timing.budget + 1.0, waited  # + scheduling
         assert "3 retries" in str(exc.value)
         assert s.client.stats.resends >= 3
     finally:

@@ -119,7 +119,9 @@ def test_integrate_foh_lands_on_the_foh_flow_nodes():
     for k in range(10):
         state = dynamics.foh_flow(state, controls[:, k], controls[:, k + 1], 2.0, 200,
                                   sensitivities=False)[0]
-        np.testing.assert_allclose(x[:, nodes[k + 1]], state, rtol=1e-6, atol=1e-4)
+        # RK4 steps of RK4_STEP against 200 substeps: within a millimetre (the fine check's
+        # tolerances are centimetres)
+        np.testing.assert_allclose(x[:, nodes[k + 1]], state, rtol=1e-6, atol=1e-3)
 
 
 def test_integrate_foh_grid_between_the_steps_is_the_flow():

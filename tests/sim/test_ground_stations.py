@@ -296,12 +296,17 @@ def test_qgroundcontrol_initial_connection_sequence_gets_every_answer(configs, s
             # ArduPilot stream rates, as QGroundControl sets them (EXTRA1: ATTITUDE at 10 Hz)
             conn.mav.request_data_stream_send(system_id, 1, mavlink2.MAV_DATA_STREAM_EXTRA1, 10, 1)
             time.sleep(0.3)
+            # the rate on the vehicle's own clock (time_boot_ms), so that a loaded machine that
+            # delivers late does not count as a slow stream; the default is 2 Hz
+            stamps: list[int] = []
             t0 = time.monotonic()
-            n = 0
-            while time.monotonic() - t0 < 2.0:
-                if wait("ATTITUDE", 0.5) is not None:
-                    n += 1
-            assert n >= 14, f"{n} ATTITUDE in 2 s after asking for 10 Hz"
+            while len(stamps) < 15 and time.monotonic() - t0 < 10.0:
+                m = wait("ATTITUDE", 0.5)
+                if m is not None:
+                    stamps.append(m.time_boot_ms)
+            assert len(stamps) >= 15, f"{len(stamps)} ATTITUDE in 10 s after asking for 10 Hz"
+            rate = (len(stamps) - 1) / ((stamps[-1] - stamps[0]) / 1000.0)
+            assert rate >= 7.0, f"ATTITUDE at {rate:.1f} Hz of vehicle time after asking for 10 Hz"
             for name in ("GPS_RAW_INT", "EXTENDED_SYS_STATE", "SYSTEM_TIME", "HOME_POSITION"):
                 assert wait(name, 6.0) is not None, name  # 0.2 Hz and up
             status = wait("SYS_STATUS", 3.0)
