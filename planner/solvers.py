@@ -80,7 +80,7 @@ class ClarabelBackend(Backend):
 
     @staticmethod
     def _layout(program: ConicProgram) -> tuple:
-        return program.pattern, program.A.shape, program.A.nnz
+        return program.pattern, program.A.shape, program.A.nnz, program.P.nnz
 
     def reuses(self, program: ConicProgram) -> bool:
         """The workspace is updated in place for `program` (no new set-up)."""
@@ -101,7 +101,11 @@ class ClarabelBackend(Backend):
         pattern = self._layout(program)
         if self._solver is not None and self._pattern == pattern:
             # an equal pattern lays A's nonzeros out alike: their values are enough
-            self._solver.update(q=program.q, A=program.A.data, b=program.b)
+            if program.P.nnz:
+                self._solver.update(P=sp.triu(program.P, format="csc").data, q=program.q,
+                                    A=program.A.data, b=program.b)
+            else:
+                self._solver.update(q=program.q, A=program.A.data, b=program.b)
         else:
             P = sp.triu(program.P, format="csc")
             self._solver = self._clarabel.DefaultSolver(P, program.q, program.A, program.b,

@@ -373,7 +373,17 @@ def assemble(static: StaticProgram, problem: ProblemData, layout: VariableLayout
                         np.concatenate([static.cols, *acols, static.soc_cols]))),
                       shape=(base + len(static.soc_b), static.nz))
     bb = np.concatenate([b, *ab, static.soc_b])
-    return ConicProgram(P=static.P, q=static.q, A=A, b=bb, zero=static.n_zero,
+    P, q = static.P, static.q
+    if options.prox_weight > 0.0 and trust[0] < options.prox_below:
+        cols = L.iS[:, 1:, :].reshape(-1, 6)
+        w = np.broadcast_to(options.prox_weight * (ds / np.maximum(trust, 1e-12)) ** 2,
+                            cols.shape)
+        diag = P.diagonal().copy()
+        diag[cols.ravel()] += w.ravel()
+        P = sp.diags(diag, format="csc")
+        q = q.copy()
+        q[cols.ravel()] -= w.ravel() * (S[:, 1:] / ds).reshape(-1, 6).ravel()
+    return ConicProgram(P=P, q=q, A=A, b=bb, zero=static.n_zero,
                         nonneg=static.n_static_nonneg + n_avoid, soc=static.soc_dims,
                         pattern=(owner, *(active if keep is None else keep).key()),
                         active_rows=active.counts)

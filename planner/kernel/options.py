@@ -28,6 +28,11 @@ class TranscriptionOptions:
     # separation rows: the formation fixes the pair's distance there
     end_direction_nodes: int = 1
     end_direction_cos: float = 0.5
+    # a proximal term (w / 2) sum ((s - s_bar) / trust)^2 over the free states, once the position
+    # trust radius is below prox_below: the steps stop wandering along the flat valleys of the
+    # objective at the trust region's edge (docs/planner.md); prox_weight 0: none
+    prox_weight: float = 0.03
+    prox_below: float = 100.0  # m
 
 
 @dataclass(frozen=True)

@@ -80,10 +80,10 @@ def test_a_kept_superset_lays_out_more_rows_and_solves_the_same_program(case):
     rows = np.arange(first, first + keep.counts[1])[off]
     assert np.all(kept.b[rows] == 1.0)
     assert kept.A.tocsr()[rows].count_nonzero() == 0
-    z_plain = ClarabelBackend().solve(plain)
-    z_kept = ClarabelBackend().solve(kept)
+    z_plain = ClarabelBackend(tol=1e-8).solve(plain)
+    z_kept = ClarabelBackend(tol=1e-8).solve(kept)
     assert z_plain.ok and z_kept.ok
-    # the same optimum (to the solver's tolerance, 1e-5 on each: the L2 objective has flat valleys)
+    # the same optimum (to the solver's tolerance: the L2 objective has flat valleys)
     assert tr.linear_merit(z_kept.z) == pytest.approx(tr.linear_merit(z_plain.z), rel=3e-5)
     np.testing.assert_allclose(tr.unpack(z_kept.z).states, tr.unpack(z_plain.z).states,
                                atol=0.1)

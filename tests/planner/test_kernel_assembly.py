@@ -13,8 +13,8 @@ TRUST = np.array([300.0, 300.0, 50.0, 5.0, 0.5, 0.2])
 
 def same(a, b) -> bool:  # noqa: ANN001
     return (a.A.shape == b.A.shape and (a.A != b.A).nnz == 0 and np.array_equal(a.b, b.b)
-            and np.array_equal(a.q, b.q) and a.zero == b.zero and a.nonneg == b.nonneg
-            and a.soc == b.soc)
+            and np.array_equal(a.q, b.q) and a.P.shape == b.P.shape and (a.P != b.P).nnz == 0
+            and a.zero == b.zero and a.nonneg == b.nonneg and a.soc == b.soc)
 
 
 def test_an_iteration_leaves_the_static_program_as_it_was(case):
@@ -175,3 +175,42 @@ def test_bound_repairs_tighten_the_state_bounds_at_their_nodes(case):
     assert dhi[1, 4, 2] == pytest.approx(7.0) and dlo[0, 2, 5] == pytest.approx(0.01)
     dhi[1, 4, 2] = dlo[0, 2, 5] = 0.0
     assert np.allclose(dhi, 0.0) and np.allclose(dlo, 0.0)  # nowhere else
+
+
+def test_below_prox_below_the_free_states_are_pulled_toward_the_nominal(case):
+    s, tr, nom = case("paper-v-j3cub", n=3)
+    assert TRUST[0] >= tr.options.prox_below  # no proximal term at this trust region
+    far = tr.program(nom, TRUST, ALL_AVOIDANCE)
+    assert far.P.nnz == tr.static.P.nnz and np.array_equal(far.q, tr.static.q)
+    trust = TRUST * 0.2  # 60 m of position
+    near = tr.program(nom, trust, ALL_AVOIDANCE)
+    L = tr.layout
+    free = L.iS[:, 1:, :].reshape(-1, 6)
+    # (w / 2) sum ((s - s_bar) / trust)^2 in the scaled variables z = s / ds
+    w = tr.options.prox_weight * (L.ds / trust) ** 2
+    np.testing.assert_allclose(near.P.diagonal()[free], np.broadcast_to(w, free.shape))
+    z_bar = L.pack(nom)
+    np.testing.assert_allclose(near.q[free], tr.static.q[free] - w * z_bar[free])
+    others = np.setdiff1d(np.arange(L.nz), free.ravel())  # the initial states, controls, ...
+    np.testing.assert_array_equal(near.P.diagonal()[others], tr.static.P.diagonal()[others])
+    np.testing.assert_array_equal(near.q[others], tr.static.q[others])
+    assert same(near, tr.program(nom, trust, ALL_AVOIDANCE))
+
+
+def test_the_proximal_step_is_shorter_and_no_better_on_the_model(case):
+    from rendezvous.planner.solvers import ClarabelBackend
+
+    # the soft form: the guess need not be consistent for the step to exist
+    s, prox, nom = case("paper-v-j3cub", n=3, soft=True)
+    _, plain, _ = case("paper-v-j3cub", n=3, soft=True, prox_weight=0.0)
+    trust = TRUST * 0.2
+    a = ClarabelBackend(tol=1e-8).solve(prox.program(nom, trust, NO_AVOIDANCE))
+    b = ClarabelBackend(tol=1e-8).solve(plain.program(nom, trust, NO_AVOIDANCE))
+    assert a.ok and b.ok
+
+    def moved(z):  # noqa: ANN001, ANN202
+        return float(np.sum(((plain.unpack(z).states[:, 1:] - nom.states[:, 1:]) / trust) ** 2))
+
+    assert moved(a.z) < moved(b.z)
+    # the plain step minimizes the model merit alone: the proximal one is no better on it
+    assert plain.linear_merit(a.z) >= plain.linear_merit(b.z) * (1.0 - 1e-6)

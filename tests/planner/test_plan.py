@@ -113,14 +113,15 @@ def test_an_airspeed_dip_between_the_nodes_brings_in_the_midpoint_speed_bounds()
     # a slow two-UAV column that rides its minimum speed: the quadratic airspeed between the
     # nodes dips below the band until the bound holds at the midpoints too (with the SCP run to
     # (34): the default one stops earlier on a settled objective, where the dip is within the
-    # tolerance)
+    # tolerance; and without the proximal term, whose steps end before the dip)
     s = suite_case(62, 0).scenario
     scp = ScpOptions(settled_tol=None)
-    dipping = plan(s, PlanOptions(low=LowLevelOptions(repair_rounds=0, scp=scp),
+    tro = TranscriptionOptions(prox_weight=0.0)
+    dipping = plan(s, PlanOptions(low=LowLevelOptions(repair_rounds=0, scp=scp, transcription=tro),
                                   fallback_guess=None))
     assert dipping.status == "fine_check_failed"
     assert dipping.info.fine_check.bound_excess["speed"] > BOUND_TOLERANCE["speed"]
-    p = plan(s, PlanOptions(low=LowLevelOptions(scp=scp)))
+    p = plan(s, PlanOptions(low=LowLevelOptions(scp=scp, transcription=tro)))
     assert p.status == "converged"
     assert p.info.fine_check.bound_excess["speed"] <= BOUND_TOLERANCE["speed"]
     assert any("speed limit exceeded" in m for m in p.info.attempts[0].messages)
@@ -204,7 +205,9 @@ def test_an_scp_stopped_on_a_settled_objective_delivers_the_fine_check_of_its_pl
 
     s = load_scenario(configs / "paper-v.toml")
     a = assign(s)
-    low = plan_for_assignment(s, a)
+    # without the proximal term (its steps reach (34) before the objective settles short of it)
+    low = plan_for_assignment(s, a, LowLevelOptions(
+        transcription=TranscriptionOptions(prox_weight=0.0)))
     assert low.status == "converged" and low.iterations[-1].get("settled") is True
     fresh = fine_check(s, a.points, low.nominal.states, low.nominal.controls, 0.05)
     assert fresh.summary() == low.check.summary()

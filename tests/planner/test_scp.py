@@ -121,7 +121,8 @@ def test_a_soft_streak_that_cannot_close_its_defect_gives_up_early(case):
 
 
 def test_a_settled_objective_ends_phase_two_only_when_the_callers_test_accepts(case):
-    s, tr, nom = case(n=3)
+    # without the proximal term, whose steps rarely leave the objective settled short of (34)
+    s, tr, nom = case(n=3, prox_weight=0.0)
     plain = solve_scp(tr, nom, ScpOptions())
     asked = []
 
@@ -141,3 +142,16 @@ def test_a_settled_objective_ends_phase_two_only_when_the_callers_test_accepts(c
     assert abs(last["cost"] - early.iterations[-2]["cost"]) <= 1e-4 * early.iterations[-2]["cost"]
     off = solve_scp(tr, nom, replace(ScpOptions(), settled_tol=None), settled=lambda c: True)
     assert rows(off) == rows(plain)
+
+
+def test_the_proximal_term_ends_the_wander_in_fewer_steps_at_nearly_the_same_objective(case):
+    s, tr, nom = case("paper-column-j3cub")
+    _, plain, _ = case("paper-column-j3cub", prox_weight=0.0)
+    a = solve_scp(tr, nom, ScpOptions())
+    b = solve_scp(plain, nom, ScpOptions())
+    assert a.converged and b.converged
+    assert len(a.iterations) < len(b.iterations)
+    assert a.objective == pytest.approx(b.objective, rel=5e-3)
+    # the same steps while the position trust radius is at or above prox_below
+    far = sum(r["trust"] >= tr.options.prox_below for r in b.iterations)
+    assert far >= 5 and rows(a)[:far] == rows(b)[:far]

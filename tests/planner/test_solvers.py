@@ -37,6 +37,27 @@ def test_an_updated_workspace_solves_like_a_fresh_one(case):
     assert not r.ok and r.z is None and r.status == "infeasible"
 
 
+def test_an_updated_workspace_takes_new_proximal_weights(case):
+    # below prox_below the quadratic term changes with the trust region: P's numbers are updated
+    s, tr, nom = case(n=3, soft=True)
+    near = TRUST * 0.2
+    act = tr.active_avoidance(nom, near)
+    first = tr.program(nom, near, ALL_AVOIDANCE, active=act)
+    second = tr.program(nom, near * 0.5, ALL_AVOIDANCE, active=act)
+    assert first.P.nnz and (first.P != second.P).nnz  # the same pattern, other numbers
+    assert ClarabelBackend._layout(first) == ClarabelBackend._layout(second)
+    reused = ClarabelBackend(tol=1e-8)
+    assert reused.solve(first).ok
+    a = reused.solve(second)
+    assert reused.reuses(second)
+    b = ClarabelBackend(tol=1e-8).solve(second)
+    assert a.ok and b.ok
+    # within the solver's accuracy along the flat directions (the old weights kept: ~1 apart)
+    np.testing.assert_allclose(a.z, b.z, atol=2e-3)
+    # a program without the term (trust above prox_below) is a new layout, not an update
+    assert not reused.reuses(tr.program(nom, TRUST, ALL_AVOIDANCE, active=act))
+
+
 def test_a_tolerance_set_on_a_workspace_holds_for_the_next_solves(case):
     s, tr, nom = case(n=3)
     program = tr.program(nom, TRUST, ALL_AVOIDANCE)
