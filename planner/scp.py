@@ -11,7 +11,8 @@ position and altitude when the caller's test (the low level's fine-grid check) a
 candidate. Otherwise the status says why it stopped (`rendezvous.planner.status.ScpStatus`).
 Defaults measured on the paper's cases and the generated suite (docs/planner.md): shrink 0.6
 instead of 0.5, phase 1 capped at 5 iterations, phase 2 restarting at L0 / 4, the early
-subproblems solved coarsely, the soft form directly after an infeasible hard step.
+subproblems solved coarsely, the soft form directly after an infeasible hard step (and, in the
+transcription, a proximal term once the trust region is small: `TranscriptionOptions.prox_weight`).
 The iteration state lives in one `ScpState` (the margins included); every iteration adds a row
 to the table. The result carries the margins the loop ended with, for the repair rounds.
 """
