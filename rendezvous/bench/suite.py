@@ -130,6 +130,12 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
                 "median_nlp_cpu_s": _median([r.get("nlp_cpu_s") for r in rs]),
                 "median_cpu_s_nlp_cases": _median([r.get("cpu_s") for r in rs
                                                    if r.get("nlp_cpu_s") is not None]),
+                "median_time_s_nlp_cases": _median([r["time_s"] for r in rs
+                                                    if r.get("nlp_time_s") is not None]),
+                # IPOPT's CPU per wall second: above 1 where its linear algebra ran threads
+                "nlp_cpu_per_wall": _median([r["nlp_cpu_s"] / r["nlp_time_s"] for r in rs
+                                             if r.get("nlp_cpu_s") is not None
+                                             and r.get("nlp_time_s")]),
                 "max_time_s": max((r["time_s"] for r in rs), default=math.nan),
                 "median_nlp_time_s": _median([r.get("nlp_time_s") for r in rs])}
 
@@ -146,8 +152,8 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
             "converged_fraction_of_nlp_solved": (total["converged_of_nlp_solved"]
                                                  / total["nlp_solved"] if total["nlp_solved"]
                                                  else math.nan),
-            "speedup_median": (total["median_nlp_time_s"] / total["median_time_s"]
-                               if total["median_time_s"] else math.nan),
+            "speedup_median": (total["median_nlp_time_s"] / total["median_time_s_nlp_cases"]
+                               if total["median_time_s_nlp_cases"] else math.nan),
             "cpu_speedup_median": (total["median_nlp_cpu_s"] / total["median_cpu_s_nlp_cases"]
                                    if total["median_cpu_s_nlp_cases"] else math.nan),
             "converged_fraction_of_nlp_solved_fine": (total["converged_of_nlp_solved_fine"]
@@ -186,7 +192,8 @@ def table(rows: list[dict[str, Any]], summary: dict[str, Any]) -> str:
                f" (target 0.95); median objective ratio {_fmt(summary['total']['median_ratio'], '.4f')}"
                f" (target <= 1.02); planner vs NLP median time "
                f"{_fmt(summary['speedup_median'], '.1f')}x wall, "
-               f"{_fmt(summary['cpu_speedup_median'], '.1f')}x CPU on the NLP cases (target 20x); "
+               f"{_fmt(summary['cpu_speedup_median'], '.1f')}x CPU on the NLP cases (target 20x; "
+               f"IPOPT {_fmt(summary['total']['nlp_cpu_per_wall'], '.2f')} CPU s per wall s); "
                "slowest 20-UAV case "
                f"{_fmt(summary['max_time_20_uavs_s'], '.2f')} s (target 10 s)")
     out.append(f"NLP solutions that also pass our fine-grid check (re-integrated, between the nodes): "

@@ -123,3 +123,23 @@ def test_the_summary_counts_the_nlp_solutions_that_pass_our_fine_grid_check():
     assert (t["nlp_solved"], t["converged_of_nlp_solved"]) == (3, 2)
     assert (t["nlp_solved_fine"], t["converged_of_nlp_solved_fine"]) == (2, 2)
     assert s["converged_fraction_of_nlp_solved_fine"] == 1.0
+
+
+def test_the_speedups_compare_the_same_cases_and_show_the_nlps_threads():
+    from rendezvous.bench.suite import summarize, table
+
+    def row(case, n, time_s, nlp=None):
+        r = {"case": case, "family": "V", "n": n, "status": "converged", "reason": "",
+             "time_s": time_s, "cpu_s": time_s, "nlp_feasible": None, "ratio": None}
+        if nlp is not None:  # (wall, CPU) of the NLP
+            r.update(nlp_feasible=True, nlp_time_s=nlp[0], nlp_cpu_s=nlp[1], ratio=1.0)
+        return r
+
+    # two small cases with the NLP, two large ones without: the large ones' times stay out
+    s = summarize([row(0, 3, 0.5, (10.0, 15.0)), row(1, 4, 0.5, (10.0, 15.0)),
+                   row(2, 20, 9.0), row(3, 20, 9.0)])
+    assert s["speedup_median"] == pytest.approx(20.0)
+    assert s["cpu_speedup_median"] == pytest.approx(30.0)
+    assert s["total"]["nlp_cpu_per_wall"] == pytest.approx(1.5)
+    assert "20.0x wall, 30.0x CPU on the NLP cases (target 20x; IPOPT 1.50 CPU s per wall s)" in (
+        table([], s))
