@@ -157,14 +157,16 @@ class OsqpBackend(Backend):
         hi = program.b[: program.zero + program.nonneg]
         A = program.A
         P = sp.triu(program.P, format="csc")
-        if self._solver is not None and self._pattern == program.pattern:
-            self._solver.update(q=program.q, l=lo, u=hi, Ax=A.data)
+        pattern = (program.pattern, A.shape, A.nnz, P.nnz)
+        if self._solver is not None and self._pattern == pattern:
+            # P's numbers too: the proximal term changes them with the trust region
+            self._solver.update(q=program.q, l=lo, u=hi, Ax=A.data, Px=P.data)
         else:
             self._solver = self._osqp.OSQP()
             self._solver.setup(P=P, q=program.q, A=A, l=lo, u=hi, verbose=False, eps_abs=self.tol,
                                eps_rel=self.tol, max_iter=self.max_iter, polishing=True,
                                warm_starting=True, adaptive_rho=True)
-            self._pattern = program.pattern
+            self._pattern = pattern
         res = self._solver.solve()
         status = str(res.info.status).lower()
         ok = status.startswith("solved")

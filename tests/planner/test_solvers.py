@@ -58,6 +58,22 @@ def test_an_updated_workspace_takes_new_proximal_weights(case):
     assert not reused.reuses(tr.program(nom, TRUST, ALL_AVOIDANCE, active=act))
 
 
+@pytest.mark.parametrize("name", ["clarabel", "osqp"])
+def test_a_reused_workspace_takes_the_new_quadratic_term(name):
+    # min p / 2 x^2 - x subject to x <= 10: x = 1 / p; p from 1 to 4 with the same pattern
+    import scipy.sparse as sp
+    from rendezvous.planner.kernel.conic import ConicProgram
+
+    def program(p: float) -> ConicProgram:
+        return ConicProgram(P=sp.csc_matrix([[p]]), q=np.array([-1.0]),
+                            A=sp.csc_matrix([[1.0]]), b=np.array([10.0]), zero=0, nonneg=1,
+                            soc=[], pattern=("toy",))
+
+    backend = make_backend(name, 1e-6)
+    assert backend.solve(program(1.0)).z[0] == pytest.approx(1.0, abs=1e-3)
+    assert backend.solve(program(4.0)).z[0] == pytest.approx(0.25, abs=1e-3)
+
+
 def test_a_tolerance_set_on_a_workspace_holds_for_the_next_solves(case):
     s, tr, nom = case(n=3)
     program = tr.program(nom, TRUST, ALL_AVOIDANCE)
