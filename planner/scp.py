@@ -65,9 +65,9 @@ class ScpOptions:
     solver: str = "clarabel"
     # the convex solver's tolerance in phase 1 and while the position trust radius is above
     # coarse_above x L0 (None: the backend's own throughout); the later steps, which decide
-    # convergence, get the backend's own accuracy (docs/planner.md: why not coarser). 100 m: where
-    # the transcription's proximal term starts (TranscriptionOptions.prox_below), after which a
-    # step may already converge
+    # convergence, get the backend's own accuracy (docs/planner.md: why not coarser). 0.05 x the
+    # paper's L0 is 100 m: where the transcription's proximal term starts
+    # (TranscriptionOptions.prox_below, in metres), after which a step may already converge
     coarse_tol: float | None = 1e-4
     coarse_above: float = 0.05
     # steps that go to the soft form directly after a hard subproblem failed and the soft step

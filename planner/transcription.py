@@ -72,6 +72,8 @@ class Transcription:
             raise ValueError(f"objective must be one of {OBJECTIVES}")
         if self.options.discretization not in dynamics.DISCRETIZATIONS:
             raise ValueError(f"discretization must be one of {dynamics.DISCRETIZATIONS}")
+        if not (self.options.prox_weight >= 0.0 and self.options.prox_below > 0.0):
+            raise ValueError("prox_weight must be >= 0 and prox_below > 0")
         self.problem = problem_data(scenario, points, course_turns)
         self.layout = make_layout(self.problem, self.options.objective, self.options.soft)
         self.static = build_static(self.problem, self.layout, self.options)

@@ -6,7 +6,9 @@ bounds (20), control bounds (19), the speed bounds at the intervals' midpoints, 
 (soft form), energy-rate rows, the rendezvous zone (24) and the L2 objective's epigraph cones.
 `assemble` fills the numbers of one iteration (linearized dynamics, the trust region within the
 state bounds (33), energy-rate rows) into copies of the static values and appends the avoidance
-half-spaces of the active set (obstacles (30), separation (31)); only those change the pattern.
+half-spaces of the active set (obstacles (30), separation (31)); only those change the pattern of
+A. Below `TranscriptionOptions.prox_below` of position trust the objective also gets the proximal
+term on the free states (P's diagonal and q), which the pattern records too.
 """
 
 from __future__ import annotations
@@ -282,7 +284,9 @@ def assemble(static: StaticProgram, problem: ProblemData, layout: VariableLayout
     `active` and the margins of `clearance`. `owner` tells programs of different transcriptions
     apart in the sparsity pattern. `keep` (a superset of `active`) lays out rows for more
     entries: those not in `active` get zero coefficients and a right-hand side of 1 (0 <= 1), so
-    the program is the same while its sparsity stays that of `keep`."""
+    the program is the same while its sparsity stays that of `keep`. With the position trust
+    radius below `options.prox_below`, the objective adds
+    (prox_weight / 2) sum ((s - s_bar) / trust)^2 over the states of nodes 1..K."""
     p, L = problem, layout
     ds, du = L.ds, L.du
     vals = static.values.copy()
@@ -374,7 +378,8 @@ def assemble(static: StaticProgram, problem: ProblemData, layout: VariableLayout
                       shape=(base + len(static.soc_b), static.nz))
     bb = np.concatenate([b, *ab, static.soc_b])
     P, q = static.P, static.q
-    if options.prox_weight > 0.0 and trust[0] < options.prox_below:
+    prox = options.prox_weight > 0.0 and trust[0] < options.prox_below
+    if prox:
         cols = L.iS[:, 1:, :].reshape(-1, 6)
         w = np.broadcast_to(options.prox_weight * (ds / np.maximum(trust, 1e-12)) ** 2,
                             cols.shape)
@@ -385,7 +390,7 @@ def assemble(static: StaticProgram, problem: ProblemData, layout: VariableLayout
         q[cols.ravel()] -= w.ravel() * (S[:, 1:] / ds).reshape(-1, 6).ravel()
     return ConicProgram(P=P, q=q, A=A, b=bb, zero=static.n_zero,
                         nonneg=static.n_static_nonneg + n_avoid, soc=static.soc_dims,
-                        pattern=(owner, *(active if keep is None else keep).key()),
+                        pattern=(owner, prox, *(active if keep is None else keep).key()),
                         active_rows=active.counts)
 
 

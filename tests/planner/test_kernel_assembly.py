@@ -177,11 +177,12 @@ def test_bound_repairs_tighten_the_state_bounds_at_their_nodes(case):
     assert np.allclose(dhi, 0.0) and np.allclose(dlo, 0.0)  # nowhere else
 
 
-def test_below_prox_below_the_free_states_are_pulled_toward_the_nominal(case):
-    s, tr, nom = case("paper-v-j3cub", n=3)
+@pytest.mark.parametrize("objective", ["l2", "energy"])
+def test_below_prox_below_the_free_states_are_pulled_toward_the_nominal(case, objective):
+    s, tr, nom = case("paper-v-j3cub", n=3, objective=objective)
     assert TRUST[0] >= tr.options.prox_below  # no proximal term at this trust region
     far = tr.program(nom, TRUST, ALL_AVOIDANCE)
-    assert far.P.nnz == tr.static.P.nnz and np.array_equal(far.q, tr.static.q)
+    assert far.P is tr.static.P and far.q is tr.static.q
     trust = TRUST * 0.2  # 60 m of position
     near = tr.program(nom, trust, ALL_AVOIDANCE)
     L = tr.layout
@@ -194,6 +195,9 @@ def test_below_prox_below_the_free_states_are_pulled_toward_the_nominal(case):
     others = np.setdiff1d(np.arange(L.nz), free.ravel())  # the initial states, controls, ...
     np.testing.assert_array_equal(near.P.diagonal()[others], tr.static.P.diagonal()[others])
     np.testing.assert_array_equal(near.q[others], tr.static.q[others])
+    if objective == "energy":  # the controls' own quadratic terms are kept
+        assert np.all(near.P.diagonal()[L.iU.ravel()] > 0.0)
+    assert near.pattern != far.pattern  # the term's P entries are a sparsity of their own
     assert same(near, tr.program(nom, trust, ALL_AVOIDANCE))
 
 

@@ -153,5 +153,5 @@ def test_the_proximal_term_ends_the_wander_in_fewer_steps_at_nearly_the_same_obj
     assert len(a.iterations) < len(b.iterations)
     assert a.objective == pytest.approx(b.objective, rel=5e-3)
     # the same steps while the position trust radius is at or above prox_below
-    far = sum(r["trust"] >= tr.options.prox_below for r in b.iterations)
+    far = next(k for k, r in enumerate(b.iterations) if r["trust"] < tr.options.prox_below)
     assert far >= 5 and rows(a)[:far] == rows(b)[:far]

@@ -132,3 +132,10 @@ def test_soft_form_is_feasible_where_the_hard_form_is_not(case):
     soft = ClarabelBackend().solve(soft_tr.program(nom, tiny, ALL_AVOIDANCE))
     assert not hard.ok and soft.ok
     assert soft_tr.slack_penalty(soft.z) > 0.0
+
+
+@pytest.mark.parametrize("options", [{"prox_weight": -0.01}, {"prox_below": 0.0},
+                                     {"prox_weight": float("nan")}])
+def test_a_proximal_term_that_is_not_one_is_refused(case, options):
+    with pytest.raises(ValueError, match="prox_weight must be >= 0 and prox_below > 0"):
+        case(n=2, **options)
