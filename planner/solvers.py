@@ -4,9 +4,9 @@ Every backend takes a `rendezvous.planner.kernel.conic.ConicProgram` (Clarabel's
 returns a `SolveResult`. Backends keep their workspace between iterations and only update numbers when
 the sparsity pattern is unchanged (Clarabel's and OSQP's `update`).
 - "clarabel": interior point, handles both objectives (SOCP and QP); the default.
-- "osqp": ADMM, for the quadratic "energy" objective only (no cones: the zone as a polygon).
-  Measured here it needs thousands of ADMM iterations on these subproblems (1-2 s each against
-  Clarabel's 20-60 ms), so it is an alternative, not the default.
+- "osqp": ADMM, for the quadratic "energy" objective only (no cones: the zone as a polygon);
+  far slower than Clarabel on these subproblems (docs/planner.md), an alternative, not the
+  default.
 - "cvxpy": the same program handed to cvxpy (any of its installed solvers, CLARABEL by default);
   slower, an independent path used to cross-check the direct backends.
 """
