@@ -45,6 +45,11 @@ class Backend:
     def set_tolerance(self, tol: float) -> None:
         """Solve the next programs to the accuracy `tol` (ignored without `has_tolerance`)."""
 
+    @staticmethod
+    def _layout(program: ConicProgram) -> tuple:
+        """What a kept workspace must match for its numbers alone to be updated."""
+        return program.pattern, program.A.shape, program.A.nnz, program.P.nnz
+
 
 class ClarabelBackend(Backend):
     name = "clarabel"
@@ -78,10 +83,6 @@ class ClarabelBackend(Backend):
         if self._solver is not None:
             self._solver.update(settings=self.settings)
 
-    @staticmethod
-    def _layout(program: ConicProgram) -> tuple:
-        return program.pattern, program.A.shape, program.A.nnz, program.P.nnz
-
     def reuses(self, program: ConicProgram) -> bool:
         """The workspace is updated in place for `program` (no new set-up)."""
         return self._solver is not None and self._pattern == self._layout(program)
@@ -99,15 +100,13 @@ class ClarabelBackend(Backend):
     def solve(self, program: ConicProgram) -> SolveResult:
         t0 = time.perf_counter()
         pattern = self._layout(program)
+        P = sp.triu(program.P, format="csc")
         if self._solver is not None and self._pattern == pattern:
-            # an equal pattern lays A's nonzeros out alike: their values are enough
-            if program.P.nnz:
-                self._solver.update(P=sp.triu(program.P, format="csc").data, q=program.q,
-                                    A=program.A.data, b=program.b)
-            else:
-                self._solver.update(q=program.q, A=program.A.data, b=program.b)
+            # an equal pattern lays the nonzeros out alike: their values are enough (P's too:
+            # the proximal term changes them with the trust region)
+            extra = {"P": P.data} if P.nnz else {}
+            self._solver.update(q=program.q, A=program.A.data, b=program.b, **extra)
         else:
-            P = sp.triu(program.P, format="csc")
             self._solver = self._clarabel.DefaultSolver(P, program.q, program.A, program.b,
                                                         self._cones(program), self.settings)
             self._pattern = pattern
@@ -157,7 +156,7 @@ class OsqpBackend(Backend):
         hi = program.b[: program.zero + program.nonneg]
         A = program.A
         P = sp.triu(program.P, format="csc")
-        pattern = (program.pattern, A.shape, A.nnz, P.nnz)
+        pattern = self._layout(program)
         if self._solver is not None and self._pattern == pattern:
             # P's numbers too: the proximal term changes them with the trust region
             self._solver.update(q=program.q, l=lo, u=hi, Ax=A.data, Px=P.data)
